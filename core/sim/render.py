@@ -91,12 +91,18 @@ def intersect_heightfield(
     supersample: int = 1,
     z_guess: float = 0.0,
     iterations: int = 8,
+    refine_where: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    coarse_tol_mm: float = 0.02,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Intersect every sub-pixel ray with the surface z = height(x, y) of the world frame.
 
     Uses secant iteration on f(t) = z(t) - height(x(t), y(t)), started at the planes
     z = z_guess and z = z_guess + 1 mm. Valid for height fields without overhangs as seen from
     the camera (the workpieces of the cell: plates, beads, grooves).
+
+    Speed: pixels drop out of the iteration once converged (|f| < 1e-4 mm). With
+    ``refine_where(x, y, z) -> bool mask``, only the pixels it selects are iterated beyond
+    ``coarse_tol_mm`` (e.g. the band a laser sheet lights), which keeps full-frame renders fast.
 
     Returns:
         (points_world (H*s, W*s, 3) float32 mm, valid mask).
@@ -105,28 +111,63 @@ def intersect_heightfield(
     T_world_cam = invert_T(T_cam_world)
     R = T_world_cam[:3, :3].astype(np.float32)
     o = T_world_cam[:3, 3].astype(np.float32)
-    d = d_cam @ R.T  # world-frame directions (not unit)
+    # World-frame ray directions (z = 1 in the camera frame, not unit), cached per orientation:
+    # a scan moves the camera by translation only, so this is computed once per pass.
+    cache = camera.__dict__.setdefault("_world_dir_cache", {})
+    key = (R.tobytes(), supersample)
+    if key not in cache:
+        cache.clear()
+        comps = [np.ascontiguousarray((d_cam[..., 0] * R[k, 0] + d_cam[..., 1] * R[k, 1] + R[k, 2]).ravel())
+                 for k in range(3)]
+        with np.errstate(divide="ignore"):
+            comps.append(np.float32(1.0) / comps[2])
+        cache[key] = tuple(comps)
+    dx, dy, dz, inv_dz = cache[key]
+    shape = d_cam.shape[:2]
 
-    def f(t: np.ndarray) -> np.ndarray:
-        p = o + t[..., None] * d
-        return p[..., 2] - height(p[..., 0], p[..., 1])
+    def f(t: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
+        if idx is None:
+            return (o[2] + t * dz) - height(o[0] + t * dx, o[1] + t * dy)
+        return (o[2] + t * dz[idx]) - height(o[0] + t * dx[idx], o[1] + t * dy[idx])
 
     with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = (z_guess - o[2]) / d[..., 2]
-        t1 = (z_guess + 1.0 - o[2]) / d[..., 2]
-    t0 = np.nan_to_num(t0, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-    t1 = np.nan_to_num(t1, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-    f0, f1 = f(t0), f(t1)
+        t0 = (np.float32(z_guess) - o[2]) * inv_dz
+        t1 = (np.float32(z_guess - 1.0) - o[2]) * inv_dz
+    bad = ~np.isfinite(t0) | ~np.isfinite(t1)
+    t0[bad] = 0.0
+    t1[bad] = 0.0
+    f0, f1 = f(t0, None), f(t1, None)
+    tol = np.float32(1e-4)
+    # Secant iteration; pixels that have converged (flat plate: after one step) drop out.
+    idx = None
     for _ in range(iterations):
-        denom = f1 - f0
+        if idx is None:
+            ta, fa, tb, fb = t0, f0, t1, f1
+        else:
+            ta, fa, tb, fb = t0[idx], f0[idx], t1[idx], f1[idx]
+        denom = fb - fa
         safe = np.abs(denom) > 1e-9
-        t2 = np.where(safe, t1 - f1 * (t1 - t0) / np.where(safe, denom, 1.0), t1)
-        t0, f0 = t1, f1
-        t1 = t2.astype(np.float32)
-        f1 = f(t1)
-    p = o + t1[..., None] * d
-    valid = (t1 > 0) & (np.abs(f1) < 1e-3)
-    return p.astype(np.float32), valid
+        step = np.divide(fb * (tb - ta), denom, out=np.zeros_like(tb), where=safe)
+        tn = tb - step
+        fn = f(tn, idx)
+        if idx is None:
+            t0, f0, t1, f1 = t1, f1, tn, fn
+            idx = np.flatnonzero(np.abs(fn) > tol)
+        else:
+            t0[idx], f0[idx], t1[idx], f1[idx] = tb, fb, tn, fn
+            idx = idx[np.abs(fn) > tol]
+        if refine_where is not None and idx.size:
+            coarse_ok = np.abs(f1[idx]) < np.float32(coarse_tol_mm)
+            if coarse_ok.any():
+                ti = t1[idx]
+                keep = refine_where(o[0] + ti * dx[idx], o[1] + ti * dy[idx], o[2] + ti * dz[idx])
+                idx = idx[~coarse_ok | keep]
+        if idx.size == 0:
+            break
+    p = np.stack([o[0] + t1 * dx, o[1] + t1 * dy, o[2] + t1 * dz], axis=-1).reshape(shape + (3,))
+    ok_tol = np.float32(1e-3 if refine_where is None else max(1e-3, 2 * coarse_tol_mm))
+    valid = ((t1 > 0) & (np.abs(f1) < ok_tol) & ~bad).reshape(shape)
+    return p.astype(np.float32, copy=False), valid
 
 
 def heightfield_normals(height: HeightFn, x: np.ndarray, y: np.ndarray, h: float = 0.01) -> np.ndarray:

@@ -36,13 +36,13 @@ def expose(
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     max_dn = float(2**bit_depth - 1)
     img = np.clip(img, 0, None)
-    if rng is not None and shot_noise and full_well_e > 0:
-        electrons = img * np.float32(full_well_e)
-        # Gaussian approximation of Poisson (exact enough above a few electrons, and fast).
-        electrons = electrons + rng.standard_normal(img.shape, dtype=np.float32) * np.sqrt(electrons)
-        img = electrons / np.float32(full_well_e)
     dn = img * np.float32(max_dn) + np.float32(black_level_dn)
-    if rng is not None and read_noise_dn > 0:
-        dn = dn + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(read_noise_dn)
+    if rng is not None:
+        # Shot noise (Gaussian approximation of Poisson, sigma^2 = signal in electrons) and read
+        # noise combined in one draw: var_dn = signal_dn * max_dn / full_well + read^2.
+        var = np.full(img.shape, np.float32(read_noise_dn**2), np.float32)
+        if shot_noise and full_well_e > 0:
+            var += img * np.float32(max_dn * max_dn / full_well_e)
+        dn = dn + rng.standard_normal(img.shape, dtype=np.float32) * np.sqrt(var)
     dn = np.clip(np.rint(dn), 0, max_dn)
     return dn.astype(np.uint8 if bit_depth <= 8 else np.uint16)

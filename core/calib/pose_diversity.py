@@ -1,0 +1,197 @@
+"""Pose-set diversity for hand-eye calibration: is there enough, and varied enough, rotation?
+
+Hand-eye calibration (AX = XB) recovers the sensor's rotation from the *relative* rotations
+between robot poses, and its translation from how those rotations move the sensor. It needs
+(a) enough poses, (b) large rotations between them, and (c) rotation axes that are not all
+parallel — with rotations about a single axis the translation along that axis is not
+observable at all. This module measures all three from the flange poses alone, in the tool
+(flange) frame the technician jogs in:
+
+- pair angles: the rotation angle between every pair of poses (deg);
+- axis spread: how far the relative-rotation axes deviate from their common principal
+  direction, as an RMS angle (deg; 0 = all about one axis, 54.7 = isotropic);
+- per-axis range: for each tool axis X, Y, Z, the largest rotation component about it
+  between any pair (deg).
+
+``assess(T_base_flange_list)`` returns a ``PoseDiversity`` with a 0..1 score, a flag
+``degenerate`` (the solve must refuse), and messages naming the missing move, e.g.
+"rotate about the tool X axis by 20 deg or more".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+#: Refuse below this many poses; recommend at least RECOMMENDED_POSES.
+MIN_POSES = 5
+RECOMMENDED_POSES = 10
+#: Refuse when the largest rotation between any two poses is below this (deg).
+MIN_ROTATION_DEG = 5.0
+#: Each tool axis should see at least this much rotation (deg) for a well-conditioned solve.
+TARGET_AXIS_RANGE_DEG = 20.0
+#: Refuse when the relative-rotation axes deviate from one direction by less than this RMS (deg).
+MIN_AXIS_SPREAD_DEG = 4.0
+#: Good axis spread (deg RMS) for the score.
+TARGET_AXIS_SPREAD_DEG = 30.0
+#: Pairs rotating less than this (deg) are too small to define an axis and are ignored.
+_AXIS_MIN_ANGLE_DEG = 2.0
+
+AXIS_NAMES = ("X", "Y", "Z")
+
+
+@dataclass
+class PoseDiversity:
+    """Diversity of a set of flange poses (all angles in degrees, axes in the tool frame)."""
+
+    n_poses: int
+    max_pair_angle_deg: float
+    median_pair_angle_deg: float
+    axis_spread_deg: float
+    principal_axis: np.ndarray  #: unit vector, tool frame, of the dominant rotation axis
+    axis_range_deg: np.ndarray  #: (3,) largest rotation about tool X, Y, Z between a pair
+    translation_spread_mm: float  #: RMS distance of the flange positions from their mean
+    score: float  #: 0 (useless) .. 1 (good), for the meter
+    degenerate: bool  #: True: the hand-eye solve must refuse this set
+    problems: list[str] = field(default_factory=list)  #: why it is degenerate (refusal text)
+    hints: list[str] = field(default_factory=list)  #: what to add next, most important first
+    pair_angles_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing is missing (not degenerate and no hints)."""
+        return not self.degenerate and not self.hints
+
+    @property
+    def hint(self) -> str:
+        """The one message to show next to the meter."""
+        if self.problems:
+            return self.problems[0]
+        if self.hints:
+            return self.hints[0]
+        return "Pose set is varied enough; capture a few more for redundancy or solve."
+
+    def message(self) -> str:
+        """All problems and hints as one text (for an error or a status line)."""
+        return " ".join(self.problems + self.hints)
+
+    def to_dict(self) -> dict:
+        return {
+            "n_poses": self.n_poses,
+            "max_pair_angle_deg": self.max_pair_angle_deg,
+            "median_pair_angle_deg": self.median_pair_angle_deg,
+            "axis_spread_deg": self.axis_spread_deg,
+            "axis_range_deg": [float(x) for x in self.axis_range_deg],
+            "translation_spread_mm": self.translation_spread_mm,
+            "score": self.score,
+            "degenerate": self.degenerate,
+            "problems": list(self.problems),
+            "hints": list(self.hints),
+        }
+
+
+def _axis_phrase(k: int) -> str:
+    return f"the tool {AXIS_NAMES[k]} axis"
+
+
+def _nearest_axis_name(v: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(v)))
+    if abs(v[k]) > math.cos(math.radians(15)):
+        return _axis_phrase(k)
+    return f"a tilted tool axis ({v[0]:+.2f}, {v[1]:+.2f}, {v[2]:+.2f})"
+
+
+def relative_rotvecs(R_list: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation vectors (rad, expressed in the frame of the first pose of each pair) of every pair.
+
+    Returns ``(rotvecs (M, 3), pairs (M, 2))`` for all i < j with ``R_i^T R_j``.
+    """
+    n = len(R_list)
+    ii, jj = np.triu_indices(n, 1)
+    rel = np.einsum("mba,mbc->mac", R_list[ii], R_list[jj])  # R_i^T R_j
+    rv = np.array([cv2.Rodrigues(np.ascontiguousarray(r))[0].ravel() for r in rel]).reshape(-1, 3)
+    return rv, np.column_stack([ii, jj])
+
+
+def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
+    """Measure the diversity of flange poses ``T_base_flange`` (4x4, mm) and say what is missing."""
+    T = np.asarray(T_base_flange, float).reshape(-1, 4, 4)
+    n = len(T)
+    problems: list[str] = []
+    hints: list[str] = []
+    if n < 2:
+        rv = np.zeros((0, 3))
+    else:
+        rv, _ = relative_rotvecs(T[:, :3, :3])
+    ang = np.degrees(np.linalg.norm(rv, axis=1)) if len(rv) else np.zeros(0)
+    max_ang = float(ang.max()) if ang.size else 0.0
+    med_ang = float(np.median(ang)) if ang.size else 0.0
+    axis_range = np.degrees(np.abs(rv).max(axis=0)) if len(rv) else np.zeros(3)
+
+    # Spread of relative-rotation axes (sign-free scatter matrix, weighted by angle).
+    big = ang > _AXIS_MIN_ANGLE_DEG
+    principal = np.array([0.0, 0.0, 1.0])
+    spread = 0.0
+    if big.sum() >= 1:
+        axes = rv[big] / np.linalg.norm(rv[big], axis=1, keepdims=True)
+        w = ang[big]
+        M = (axes * w[:, None]).T @ axes / w.sum()
+        evals, evecs = np.linalg.eigh(M)
+        principal = evecs[:, -1]
+        spread = math.degrees(math.asin(math.sqrt(min(1.0, max(0.0, 1.0 - evals[-1])))))
+
+    pos = T[:, :3, 3]
+    tspread = float(np.sqrt(((pos - pos.mean(axis=0)) ** 2).sum(axis=1).mean())) if n else 0.0
+
+    missing_axes = [k for k in range(3) if axis_range[k] < TARGET_AXIS_RANGE_DEG]
+    move_texts = [f"rotate about {_axis_phrase(k)} by {TARGET_AXIS_RANGE_DEG:.0f} deg or more" for k in missing_axes]
+
+    if n < MIN_POSES:
+        problems.append(
+            f"Too few poses: {n} captured, at least {MIN_POSES} are needed ({RECOMMENDED_POSES} or more recommended); "
+            f"capture {MIN_POSES - n} more."
+        )
+    if n >= 2 and max_ang < MIN_ROTATION_DEG:
+        problems.append(
+            f"Too little rotation: the poses differ by at most {max_ang:.1f} deg. "
+            f"Rotate the tool by {TARGET_AXIS_RANGE_DEG:.0f} deg or more between poses, about at least two different axes."
+        )
+    elif n >= 3 and max_ang >= MIN_ROTATION_DEG and spread < MIN_AXIS_SPREAD_DEG:
+        perp = int(np.argmin(np.abs(principal)))
+        others = [k for k in range(3) if abs(principal[k]) < math.cos(math.radians(30))]
+        need = [_axis_phrase(k) for k in (others if others else [perp])]
+        problems.append(
+            f"All rotations so far are about one axis ({_nearest_axis_name(principal)}); the sensor position along it "
+            f"cannot be found. Rotate about {' and about '.join(need)} by {TARGET_AXIS_RANGE_DEG:.0f} deg or more."
+        )
+    if not problems:
+        for t in move_texts:
+            hints.append(t[0].upper() + t[1:] + ".")
+        if n < RECOMMENDED_POSES:
+            hints.append(f"Capture {RECOMMENDED_POSES - n} more poses ({RECOMMENDED_POSES} or more recommended).")
+
+    # Score: geometric mean-like product of the parts, each saturating at its target.
+    s_n = min(1.0, n / RECOMMENDED_POSES)
+    s_rot = min(1.0, max_ang / (2 * TARGET_AXIS_RANGE_DEG))
+    s_spread = min(1.0, spread / TARGET_AXIS_SPREAD_DEG)
+    s_axes = float(np.mean(np.minimum(1.0, axis_range / TARGET_AXIS_RANGE_DEG)))
+    score = float((s_n * s_rot * s_spread * s_axes) ** 0.25)
+    degenerate = bool(problems)
+    if degenerate:
+        score = min(score, 0.3)
+    return PoseDiversity(
+        n_poses=n,
+        max_pair_angle_deg=max_ang,
+        median_pair_angle_deg=med_ang,
+        axis_spread_deg=spread,
+        principal_axis=principal,
+        axis_range_deg=axis_range,
+        translation_spread_mm=tspread,
+        score=score,
+        degenerate=degenerate,
+        problems=problems,
+        hints=hints,
+        pair_angles_deg=ang,
+    )
