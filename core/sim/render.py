@@ -84,35 +84,17 @@ def render_plane(
     return downsample(rad, supersample)
 
 
-def intersect_heightfield(
-    camera: CameraModel,
-    T_cam_world: np.ndarray,
-    height: HeightFn,
-    supersample: int = 1,
-    z_guess: float = 0.0,
-    iterations: int = 8,
-    refine_where: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
-    coarse_tol_mm: float = 0.02,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect every sub-pixel ray with the surface z = height(x, y) of the world frame.
+def world_ray_components(camera: CameraModel, T_cam_world: np.ndarray, supersample: int = 1
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Camera centre and flat world-frame ray components (dx, dy, dz, 1/dz) of every sub-pixel.
 
-    Uses secant iteration on f(t) = z(t) - height(x(t), y(t)), started at the planes
-    z = z_guess and z = z_guess + 1 mm. Valid for height fields without overhangs as seen from
-    the camera (the workpieces of the cell: plates, beads, grooves).
-
-    Speed: pixels drop out of the iteration once converged (|f| < 1e-4 mm). With
-    ``refine_where(x, y, z) -> bool mask``, only the pixels it selects are iterated beyond
-    ``coarse_tol_mm`` (e.g. the band a laser sheet lights), which keeps full-frame renders fast.
-
-    Returns:
-        (points_world (H*s, W*s, 3) float32 mm, valid mask).
+    Directions have z = 1 in the camera frame (not unit). Cached per camera orientation: a scan
+    moves the camera by translation only, so this is computed once per pass.
     """
     d_cam = camera.ray_map(supersample)
     T_world_cam = invert_T(T_cam_world)
     R = T_world_cam[:3, :3].astype(np.float32)
     o = T_world_cam[:3, 3].astype(np.float32)
-    # World-frame ray directions (z = 1 in the camera frame, not unit), cached per orientation:
-    # a scan moves the camera by translation only, so this is computed once per pass.
     cache = camera.__dict__.setdefault("_world_dir_cache", {})
     key = (R.tobytes(), supersample)
     if key not in cache:
@@ -123,7 +105,22 @@ def intersect_heightfield(
             comps.append(np.float32(1.0) / comps[2])
         cache[key] = tuple(comps)
     dx, dy, dz, inv_dz = cache[key]
-    shape = d_cam.shape[:2]
+    return o, dx, dy, dz, inv_dz
+
+
+def secant_heightfield(
+    o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, inv_dz: np.ndarray,
+    height: HeightFn, z_guess: float, iterations: int = 10, tol_mm: float = 1e-4,
+    refine_where: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    coarse_tol_mm: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray parameters t where rays o + t d meet z = height(x, y), for flat arrays of rays.
+
+    Secant iteration on f(t) = z(t) - height(x(t), y(t)) from the planes z = z_guess and
+    z = z_guess - 1 mm; rays drop out once |f| < tol_mm, or once |f| < coarse_tol_mm when
+    ``refine_where(x, y, z)`` does not select them. Returns (t, f(t), bad) where bad marks rays
+    parallel to the planes.
+    """
 
     def f(t: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
         if idx is None:
@@ -137,8 +134,7 @@ def intersect_heightfield(
     t0[bad] = 0.0
     t1[bad] = 0.0
     f0, f1 = f(t0, None), f(t1, None)
-    tol = np.float32(1e-4)
-    # Secant iteration; pixels that have converged (flat plate: after one step) drop out.
+    tol = np.float32(tol_mm)
     idx = None
     for _ in range(iterations):
         if idx is None:
@@ -156,16 +152,45 @@ def intersect_heightfield(
         else:
             t0[idx], f0[idx], t1[idx], f1[idx] = tb, fb, tn, fn
             idx = idx[np.abs(fn) > tol]
-        if refine_where is not None and idx.size:
+        if idx.size and coarse_tol_mm > tol_mm:
             coarse_ok = np.abs(f1[idx]) < np.float32(coarse_tol_mm)
             if coarse_ok.any():
-                ti = t1[idx]
-                keep = refine_where(o[0] + ti * dx[idx], o[1] + ti * dy[idx], o[2] + ti * dz[idx])
-                idx = idx[~coarse_ok | keep]
+                if refine_where is None:
+                    idx = idx[~coarse_ok]
+                else:
+                    ti = t1[idx]
+                    keep = refine_where(o[0] + ti * dx[idx], o[1] + ti * dy[idx], o[2] + ti * dz[idx])
+                    idx = idx[~coarse_ok | keep]
         if idx.size == 0:
             break
+    return t1, f1, bad
+
+
+def intersect_heightfield(
+    camera: CameraModel,
+    T_cam_world: np.ndarray,
+    height: HeightFn,
+    supersample: int = 1,
+    z_guess: float = 0.0,
+    iterations: int = 8,
+    refine_where: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    coarse_tol_mm: float = 1e-4,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Intersect every sub-pixel ray with the surface z = height(x, y) of the world frame.
+
+    Valid for height fields without overhangs as seen from the camera (the workpieces of the
+    cell: plates, beads, grooves). With ``refine_where(x, y, z) -> bool mask`` only the selected
+    hits are iterated beyond ``coarse_tol_mm`` (e.g. the band a laser sheet lights).
+
+    Returns:
+        (points_world (H*s, W*s, 3) float32 mm, valid mask).
+    """
+    o, dx, dy, dz, inv_dz = world_ray_components(camera, T_cam_world, supersample)
+    shape = camera.ray_map(supersample).shape[:2]
+    t1, f1, bad = secant_heightfield(o, dx, dy, dz, inv_dz, height, z_guess, iterations, 1e-4,
+                                     refine_where, max(coarse_tol_mm, 1e-4))
     p = np.stack([o[0] + t1 * dx, o[1] + t1 * dy, o[2] + t1 * dz], axis=-1).reshape(shape + (3,))
-    ok_tol = np.float32(1e-3 if refine_where is None else max(1e-3, 2 * coarse_tol_mm))
+    ok_tol = np.float32(max(1e-3, 2 * coarse_tol_mm))
     valid = ((t1 > 0) & (np.abs(f1) < ok_tol) & ~bad).reshape(shape)
     return p.astype(np.float32, copy=False), valid
 
