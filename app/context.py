@@ -28,6 +28,9 @@ class AppContext(QObject):
     source_changed = Signal(str)
     source_error = Signal(str)
     status_message = Signal(str)
+    #: (state, text) of the offset link for the status bar; state is "ok", "warn", "error" or "off".
+    link_state_changed = Signal(str, str)
+    link_state: tuple[str, str] = ("off", "")
 
     def __init__(self, settings: Settings | None = None, parent: QObject | None = None) -> None:
         super().__init__(parent)
@@ -88,3 +91,15 @@ class AppContext(QObject):
         if self._source_runner is not None:
             self._source_runner.open(spec)
         self.source_changed.emit(spec)
+
+    # ------------------------------------------------------------- status (added by the GUI shell)
+    @property
+    def source_runner(self) -> Any:
+        """The main window's app.source_runner.SourceRunner (None without a main window)."""
+        return self._source_runner
+
+    def set_link_state(self, state: str, text: str = "") -> None:
+        """Show the offset link's state in the status bar: "ok" (green), "warn" (amber),
+        "error" (red) or "off" (grey), with ``text`` such as "Link /dev/ttyUSB0 115200 - 2 ms"."""
+        self.link_state = (state, text)
+        self.link_state_changed.emit(state, text)

@@ -46,12 +46,14 @@ class Points:
 
 @dataclass
 class Polyline:
-    """A line through ``xy`` (N x 2, image px); ``width`` in screen px."""
+    """A line through ``xy`` (N x 2, image px; NaN rows break it); ``width`` in screen px.
+    Colours may carry alpha as "#AARRGGBB"."""
 
     xy: np.ndarray
     color: str = "#ffcc00"
     width: float = 1
     closed: bool = False
+    dashed: bool = False
 
 
 @dataclass
@@ -320,6 +322,8 @@ class ImageView(QWidget):
                 xy = to_screen(ov.xy)
                 pen = QPen(QColor(ov.color), max(0.5, float(ov.width)))
                 pen.setJoinStyle(Qt.PenJoinStyle.RoundJoin)
+                if ov.dashed:
+                    pen.setStyle(Qt.PenStyle.DashLine)
                 p.setPen(pen)
                 # NaN rows split the line into separate pieces
                 finite = np.isfinite(xy).all(axis=1)

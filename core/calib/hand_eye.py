@@ -54,8 +54,6 @@ OPENCV_METHODS: dict[str, int] = {
 
 #: A rotation whose |R^T R - I| or |det R - 1| exceeds this is not a rotation.
 ORTHONORMAL_TOL = 1e-6
-#: A candidate whose reprojection RMS exceeds this (px) is discarded as inconsistent.
-MAX_CANDIDATE_RMS_PX = 200.0
 
 
 # --------------------------------------------------------------------------- data
@@ -80,12 +78,16 @@ class BoardView:
 
 @dataclass
 class Residuals:
-    """Residuals of one hand-eye candidate.
+    """Residuals of one hand-eye candidate, all with the poses as the controller reported them.
 
-    ``rms_px``/``max_px``: reprojection of all corners (px). ``rms_mm``/``max_mm``: board corners
-    placed through each view (``G_i X T_cam_board_i``) against the common board pose Y (mm, in
-    the base frame for eye-in-hand, in the flange frame for eye-to-hand). ``rms_deg``/``max_deg``:
-    rotation between each view's implied board pose and Y (deg). Per-view lists follow the views.
+    ``rms_px``/``max_px``: reprojection of all corners through the chain (px). ``rms_mm``/``max_mm``:
+    board corners placed through each view (``G_i X T_cam_board_i``) against the common board pose Y
+    (mm; base frame for eye-in-hand, flange frame for eye-to-hand). ``rms_deg``/``max_deg``: rotation
+    between each view's implied board pose and Y (deg). ``pose_rms_mm``/``pose_rms_deg``: RMS of the
+    flange-pose corrections that make every view agree (per axis / per rotation component), i.e.
+    the robot pose noise this candidate implies. ``score``: sqrt(2 cost / dof) of the joint
+    likelihood (~1 when the noise model fits; the lowest is the best candidate).
+    Per-view lists follow the views.
     """
 
     rms_px: float
@@ -94,6 +96,9 @@ class Residuals:
     max_mm: float
     rms_deg: float
     max_deg: float
+    pose_rms_mm: float = float("nan")
+    pose_rms_deg: float = float("nan")
+    score: float = float("nan")
     per_view_rms_px: list[float] = field(default_factory=list)
     per_view_mm: list[float] = field(default_factory=list)
     per_view_deg: list[float] = field(default_factory=list)
@@ -134,6 +139,9 @@ class HandEyeResult:
     view_names: list[str]
     T_cam_board_pnp: list[np.ndarray]
     pnp_rms_px: list[float]
+    image_sigma_px: float = float("nan")
+    pose_sigma_mm: float = float("nan")
+    pose_sigma_deg: float = float("nan")
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -280,77 +288,306 @@ def _opencv_candidate(name: str, flag: int, G: list[np.ndarray], T_cb: list[np.n
     return make_T(project_to_rotation(R), t), ""
 
 
-def _pack(T_X: np.ndarray, T_Y: np.ndarray) -> np.ndarray:
-    rx, tx = rvec_tvec_from_T(T_X)
-    ry, ty = rvec_tvec_from_T(T_Y)
-    return np.concatenate([rx, tx, ry, ty])
+def _hat(a: np.ndarray) -> np.ndarray:
+    """Skew matrices [a]x of (..., 3) vectors: (..., 3, 3)."""
+    a = np.asarray(a, float)
+    z = np.zeros(a.shape[:-1])
+    return np.stack(
+        [np.stack([z, -a[..., 2], a[..., 1]], -1), np.stack([a[..., 2], z, -a[..., 0]], -1),
+         np.stack([-a[..., 1], a[..., 0], z], -1)], -2,
+    )
 
 
-def _unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return T_from_rvec_tvec(p[0:3], p[3:6]), T_from_rvec_tvec(p[6:9], p[9:12])
+def _exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices Exp(w) of (..., 3) rotation vectors (rad): (..., 3, 3)."""
+    w = np.asarray(w, float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = _hat(w)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    A = np.where(small, 1.0, np.sin(ths) / ths)
+    B = np.where(small, 0.5, (1 - np.cos(ths)) / ths**2)
+    return np.eye(3) + A * W + B * (W @ W)
 
 
-def refine(
-    T_X0: np.ndarray,
-    T_Y0: np.ndarray,
-    G: list[np.ndarray],
-    views: list[BoardView],
-    camera: CameraModel,
-    max_nfev: int = 200,
-) -> tuple[np.ndarray, np.ndarray, object]:
-    """Joint least-squares refinement of X and Y on the reprojection error of all corners (px).
+def _jr(w: np.ndarray) -> np.ndarray:
+    """Right Jacobian of SO(3) at rotation vectors (..., 3): d Exp(w + dw) = Exp(w) Exp(Jr dw)."""
+    w = np.asarray(w, float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = _hat(w)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    A = np.where(small, 0.5, (1 - np.cos(ths)) / ths**2)
+    B = np.where(small, 1.0 / 6.0, (ths - np.sin(ths)) / ths**3)
+    return np.eye(3) - A * W + B * (W @ W)
 
-    Returns (T_X, T_Y, scipy OptimizeResult).
+
+def _perturbed(T0: np.ndarray, p6: np.ndarray) -> np.ndarray:
+    """T0 with a local correction: rotation T0.R @ Exp(p6[:3]), translation T0.t + p6[3:]."""
+    return make_T(T0[:3, :3] @ _exp(p6[:3]), T0[:3, 3] + p6[3:6])
+
+
+def _distort(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
+    """OpenCV distortion of normalised coordinates (N, 2) -> distorted normalised (N, 2)."""
+    d = np.zeros(14)
+    d[: min(14, camera.dist.size)] = camera.dist[:14]
+    if np.any(d[12:] != 0):
+        raise CalibrationError("The camera uses the tilted-sensor distortion model, which hand-eye refinement does not support.")
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[:12]
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    rad = (1 + k1 * r2 + k2 * r4 + k3 * r4 * r2) / (1 + k4 * r2 + k5 * r4 + k6 * r4 * r2)
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+    return np.column_stack([xd, yd])
+
+
+def project_with_jacobian(camera: CameraModel, p_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) of camera-frame points (N, 3, mm) and d(uv)/d(p_cam) (N, 2, 3).
+
+    Same model as ``cv2.projectPoints`` (k1..k6, p1, p2, s1..s4); the distortion's derivative is
+    taken by central differences (h = 1e-7 in normalised units), the rest analytically.
     """
-    inv_G = [invert_T(g) for g in G]
-    obj = [v.object_points_mm for v in views]
-    img = np.concatenate([v.image_points_px for v in views])
+    z = p_cam[:, 2]
+    xy = p_cam[:, :2] / z[:, None]
+    K = camera.K
+    dd = _distort(camera, xy)
+    uv = np.column_stack([K[0, 0] * dd[:, 0] + K[0, 1] * dd[:, 1] + K[0, 2], K[1, 1] * dd[:, 1] + K[1, 2]])
+    h = 1e-7
+    Dx = (_distort(camera, xy + [h, 0]) - _distort(camera, xy - [h, 0])) / (2 * h)
+    Dy = (_distort(camera, xy + [0, h]) - _distort(camera, xy - [0, h])) / (2 * h)
+    D = np.stack([Dx, Dy], axis=-1)  # (N, 2 [xd, yd], 2 [x, y])
+    K2 = K[:2, :2]
+    dn = np.zeros((len(z), 2, 3))
+    dn[:, 0, 0] = 1 / z
+    dn[:, 1, 1] = 1 / z
+    dn[:, 0, 2] = -xy[:, 0] / z
+    dn[:, 1, 2] = -xy[:, 1] / z
+    J = np.einsum("ab,nbc,ncd->nad", K2, D, dn)
+    return uv, J
 
-    def fun(p: np.ndarray) -> np.ndarray:
-        X, Y = _unpack(p)
-        inv_X = invert_T(X)
-        out = []
-        for iG, o in zip(inv_G, obj):
-            rvec, tvec = rvec_tvec_from_T(inv_X @ iG @ Y)
-            uv, _ = cv2.projectPoints(o, rvec, tvec, camera.K, camera.dist)
-            out.append(uv.reshape(-1, 2))
-        return (np.concatenate(out) - img).ravel()
 
-    p0 = _pack(T_X0, T_Y0)
-    # Scale: rotations (rad) ~ 1e-3, translations (mm) ~ 1.
-    x_scale = np.array([1e-3] * 3 + [1.0] * 3 + [1e-3] * 3 + [1.0] * 3)
-    res = least_squares(fun, p0, method="lm", x_scale=x_scale, max_nfev=max_nfev * 13, xtol=1e-12, ftol=1e-12)
-    X, Y = _unpack(res.x)
-    return X, Y, res
+@dataclass
+class NoiseModel:
+    """Noise assumed by the refinement: image corners (px per coordinate) and reported robot poses.
+
+    ``pose_sigma_mm`` is per translation axis, ``pose_sigma_deg`` per rotation-vector component.
+    """
+
+    image_sigma_px: float
+    pose_sigma_mm: float
+    pose_sigma_deg: float
+
+
+class _Problem:
+    """The joint least-squares problem behind the refinement and the candidate scores.
+
+    Unknowns: X and Y (local 6-vectors [rotation vector, translation] around their start) and a
+    correction of every reported flange pose (6 per view: rotation vector in the flange frame,
+    translation in the base frame). Residuals: reprojection of every corner / image sigma, and
+    each pose correction / its sigma (the controller's reported pose is a measurement too). With
+    zero pose sigma this is plain reprojection refinement of X and Y; with the robot's noise it is
+    the maximum-likelihood estimate under both noise sources. Jacobians are analytic.
+    """
+
+    def __init__(self, T_base_flange: list[np.ndarray], setup: str, views: list[BoardView], camera: CameraModel, noise: NoiseModel):
+        self.setup = setup
+        self.camera = camera
+        self.noise = noise
+        self.n = len(views)
+        self.P = np.concatenate([v.object_points_mm for v in views])
+        self.img = np.concatenate([v.image_points_px for v in views])
+        self.idx = np.concatenate([np.full(len(v.object_points_mm), i) for i, v in enumerate(views)])
+        Tb = np.asarray(T_base_flange, float)
+        self.R_rep = Tb[:, :3, :3]
+        self.t_rep = Tb[:, :3, 3]
+        self.use_prior = noise.pose_sigma_mm > 0 and noise.pose_sigma_deg > 0
+        self.prior_w = (
+            np.array([1.0 / math.radians(noise.pose_sigma_deg)] * 3 + [1.0 / noise.pose_sigma_mm] * 3) if self.use_prior else None
+        )
+
+    def dof(self) -> int:
+        return 2 * len(self.P) - 12
+
+    def evaluate(
+        self, X0: np.ndarray, Y0: np.ndarray, px: np.ndarray, py: np.ndarray, deltas: np.ndarray, need_jac: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Image residuals (2M,) in units of sigma, d/d(X, Y) (2M, 12), d/d(deltas) (2M, 6) per point.
+
+        ``px``/``py`` are the local corrections of X0/Y0; ``deltas`` (N, 6) the pose corrections.
+        """
+        wx, vx, wy, vy = px[:3], px[3:], py[:3], py[3:]
+        Ex, Ey = _exp(wx), _exp(wy)
+        Rx, tX = X0[:3, :3] @ Ex, X0[:3, 3] + vx
+        Ry, tY = Y0[:3, :3] @ Ey, Y0[:3, 3] + vy
+        wi, vi = deltas[:, :3], deltas[:, 3:]
+        Ei = _exp(wi)
+        Ri = self.R_rep @ Ei
+        ti = self.t_rep + vi
+        k = self.idx
+        P = self.P
+        Rik, tik = Ri[k], ti[k]
+        if self.setup == "eye-in-hand":
+            # p_cam = Rx^T (Ri^T (Ry P + tY - ti) - tX)
+            qb = P @ Ry.T + tY
+            qf = np.einsum("nba,nb->na", Rik, qb - tik)
+        else:
+            # p_cam = Rx^T (Ri (Ry P + tY) + ti - tX)
+            qf = P @ Ry.T + tY
+            qb = np.einsum("nab,nb->na", Rik, qf) + tik
+        inner = (qf if self.setup == "eye-in-hand" else qb) - tX
+        pc = inner @ Rx
+        uv, Jp = project_with_jacobian(self.camera, pc)
+        r = (uv - self.img).ravel() / self.noise.image_sigma_px
+        if not need_jac:
+            return r, None, None
+        s = 1.0 / self.noise.image_sigma_px
+        m = len(P)
+        dXY = np.zeros((m, 3, 12))
+        RxT = Rx.T
+        a = inner @ X0[:3, :3]  # R_X0^T (inner)
+        dXY[:, :, 0:3] = RxT @ X0[:3, :3] @ _hat(a) @ _jr(-wx)
+        dXY[:, :, 3:6] = -RxT
+        dP = np.zeros((m, 3, 6))
+        if self.setup == "eye-in-hand":
+            A = RxT @ np.transpose(Rik, (0, 2, 1))  # d pc / d qb
+            dXY[:, :, 6:9] = -A @ Ry @ _hat(P) @ _jr(wy)
+            dXY[:, :, 9:12] = A
+            b = np.einsum("nba,nb->na", self.R_rep[k], qb - tik)  # R_rep^T (qb - ti)
+            dP[:, :, 0:3] = RxT @ (np.transpose(Ei[k], (0, 2, 1)) @ _hat(b) @ _jr(-wi)[k])
+            dP[:, :, 3:6] = -A
+        else:
+            A = RxT @ Rik  # d pc / d qf
+            dXY[:, :, 6:9] = -A @ Ry @ _hat(P) @ _jr(wy)
+            dXY[:, :, 9:12] = A
+            dP[:, :, 0:3] = -RxT @ Rik @ _hat(qf) @ _jr(wi)[k]
+            dP[:, :, 3:6] = RxT
+        jXY = np.einsum("nab,nbc->nac", Jp, dXY).reshape(2 * m, 12) * s
+        jP = np.einsum("nab,nbc->nac", Jp, dP).reshape(2 * m, 6) * s
+        return r, jXY, jP
+
+    def _assemble(self, X0, Y0, px, py, deltas, with_xy: bool):
+        r, jXY, jP = self.evaluate(X0, Y0, px, py, deltas)
+        m2 = len(r)
+        n = self.n
+        cols = (12 if with_xy else 0) + (6 * n if self.use_prior else 0)
+        rows = m2 + (6 * n if self.use_prior else 0)
+        J = np.zeros((rows, cols))
+        off = 0
+        if with_xy:
+            J[:m2, :12] = jXY
+            off = 12
+        if self.use_prior:
+            rowv = np.repeat(self.idx, 2)
+            for c in range(6):
+                J[np.arange(m2), off + 6 * rowv + c] = jP[:, c]
+            J[m2:, off:] = np.diag(np.tile(self.prior_w, n))
+            r = np.concatenate([r, (deltas * self.prior_w).ravel()])
+        return r, J
+
+    def solve_deltas(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, float]:
+        """Best pose corrections for fixed X, Y; returns (deltas (N, 6), cost = 0.5 sum r^2)."""
+        z6 = np.zeros(6)
+        if not self.use_prior:
+            r, _, _ = self.evaluate(X, Y, z6, z6, np.zeros((self.n, 6)), need_jac=False)
+            return np.zeros((self.n, 6)), 0.5 * float(r @ r)
+        cache: dict = {}
+
+        def fun(q):
+            cache["rJ"] = self._assemble(X, Y, z6, z6, q.reshape(self.n, 6), False)
+            cache["q"] = q.copy()
+            return cache["rJ"][0]
+
+        def jac(q):
+            if "q" not in cache or not np.array_equal(cache["q"], q):
+                fun(q)
+            return cache["rJ"][1]
+
+        res = least_squares(fun, np.zeros(6 * self.n), jac=jac, method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10)
+        return res.x.reshape(self.n, 6), float(res.cost)
+
+    def refine(self, X0: np.ndarray, Y0: np.ndarray, max_nfev: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+        """Joint refinement of X, Y (and the pose corrections); returns (X, Y, deltas, OptimizeResult)."""
+        nd = 6 * self.n if self.use_prior else 0
+        cache: dict = {}
+
+        def split(p):
+            d = p[12:].reshape(self.n, 6) if nd else np.zeros((self.n, 6))
+            return p[0:6], p[6:12], d
+
+        def fun(p):
+            px, py, d = split(p)
+            if nd:
+                cache["rJ"] = self._assemble(X0, Y0, px, py, d, True)
+            else:
+                r, jXY, _ = self.evaluate(X0, Y0, px, py, d)
+                cache["rJ"] = (r, jXY)
+            cache["p"] = p.copy()
+            return cache["rJ"][0]
+
+        def jac(p):
+            if "p" not in cache or not np.array_equal(cache["p"], p):
+                fun(p)
+            return cache["rJ"][1]
+
+        res = least_squares(fun, np.zeros(12 + nd), jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                            max_nfev=max_nfev)
+        px, py, d = split(res.x)
+        return _perturbed(X0, px), _perturbed(Y0, py), d, res
+
+
+def estimate_image_sigma(views: list[BoardView], pnp_rms_px: list[float], floor_px: float = 0.02) -> float:
+    """Corner noise (px per coordinate) from the free per-view PnP fits (6 unknowns per view)."""
+    n = np.array([len(v.object_points_mm) for v in views], float)
+    rms = np.asarray(pnp_rms_px, float)
+    dof = float(np.sum(2 * n - 6))
+    return max(floor_px, math.sqrt(float(np.sum(n * rms**2)) / max(1.0, dof)))
 
 
 # --------------------------------------------------------------------------- main entry
+def _score(problem: _Problem, X: np.ndarray, Y: np.ndarray, deltas: np.ndarray | None = None, cost: float | None = None) -> tuple[float, float, float]:
+    """(score, pose_rms_mm, pose_rms_deg) of a candidate; solves the pose corrections if not given."""
+    if deltas is None or cost is None:
+        deltas, cost = problem.solve_deltas(X, Y)
+    score = math.sqrt(2.0 * cost / max(1, problem.dof()))
+    return score, float(np.sqrt((deltas[:, 3:] ** 2).mean())), float(np.degrees(np.sqrt((deltas[:, :3] ** 2).mean())))
+
+
 def calibrate_hand_eye(
     T_base_flange: list[np.ndarray],
     views: list[BoardView],
     camera: CameraModel,
     setup: str = "eye-in-hand",
     methods: tuple[str, ...] = tuple(OPENCV_METHODS),
+    pose_sigma_mm: float = 0.1,
+    pose_sigma_deg: float = 0.02,
+    image_sigma_px: float | None = None,
     check_poses: bool = True,
     progress: Progress | None = None,
 ) -> HandEyeResult:
     """Hand-eye calibration from robot flange poses and board views taken at them.
 
     Args:
-        T_base_flange: flange pose of each view, 4x4 mm (from the controller).
+        T_base_flange: flange pose of each view, 4x4 mm (as the controller reported it).
         views: board corners detected in each view (same order as the poses).
         camera: the camera's intrinsic calibration.
         setup: "eye-in-hand" (camera on the flange) or "eye-to-hand" (camera fixed in the cell).
         methods: OpenCV initialisers to run (names of OPENCV_METHODS).
+        pose_sigma_mm / pose_sigma_deg: the controller's pose noise (per axis), which the joint
+            refinement weighs against the image noise; 0 gives plain reprojection refinement.
+        image_sigma_px: corner noise per coordinate; None estimates it from the PnP fits.
         check_poses: refuse degenerate pose sets (leave True except in tests of the guard).
         progress: optional progress/cancel.
 
     Returns:
-        HandEyeResult with the chosen X, Y and every candidate.
+        HandEyeResult with the chosen X, Y and every candidate side by side.
 
     Raises:
         InputError for mismatched inputs, CalibrationError for degenerate poses or no usable method.
     """
+    import time
+
     if setup not in SETUPS:
         raise InputError(f"Unknown hand-eye setup '{setup}'; use eye-in-hand or eye-to-hand.")
     if len(T_base_flange) != len(views):
@@ -379,9 +616,9 @@ def calibrate_hand_eye(
         T_cb.append(T)
         pnp_rms.append(r)
     G = [flange_to_G(T, setup) for T in Tb]
+    sigma_px = estimate_image_sigma(views, pnp_rms) if image_sigma_px is None else float(image_sigma_px)
+    problem = _Problem(Tb, setup, views, camera, NoiseModel(sigma_px, pose_sigma_mm, pose_sigma_deg))
     report(progress, 0.1, "OpenCV initialisers")
-
-    import time
 
     cands: list[Candidate] = []
     for k, name in enumerate(methods):
@@ -393,12 +630,14 @@ def calibrate_hand_eye(
         if X is not None:
             Y = mean_transform([g @ X @ C for g, C in zip(G, T_cb)])
             res = _residuals(X, Y, G, views, T_cb, camera)
-            if not np.isfinite(res.rms_px) or res.rms_px > MAX_CANDIDATE_RMS_PX:
-                c.note = f"{name}: inconsistent with the images (reprojection RMS {res.rms_px:.3g} px); discarded."
+            if not (np.isfinite(res.rms_px) and np.all(np.isfinite(Y))):
+                c.note = f"{name}: gave residuals that are not numbers; discarded."
             else:
                 c = Candidate(name, True, "", X, Y, res)
         c.seconds = time.perf_counter() - t0
-        if not c.ok:
+        if c.ok:
+            c.residuals.score, c.residuals.pose_rms_mm, c.residuals.pose_rms_deg = _score(problem, c.T_X, c.T_Y)
+        else:
             notes.append(c.note)
         cands.append(c)
         report(progress, 0.1 + 0.4 * (k + 1) / max(1, len(methods)), f"{name} done")
@@ -410,24 +649,26 @@ def calibrate_hand_eye(
             " Check that the pose format (--pose-format) and the angle units (degrees) match the controller, "
             "and that each image belongs to the pose on its row."
         )
-    start = min(good, key=lambda c: c.residuals.rms_px)
+    start = min(good, key=lambda c: c.residuals.score)
     report(progress, 0.55, f"Refining from {start.method}")
     t0 = time.perf_counter()
-    X, Y, opt = refine(start.T_X, start.T_Y, G, views, camera)
-    ref_ok = bool(np.all(np.isfinite(X)) and np.all(np.isfinite(Y)) and is_rotation(X[:3, :3], 1e-6))
-    if ref_ok:
+    X, Y, deltas, opt = problem.refine(start.T_X, start.T_Y)
+    if np.all(np.isfinite(X)) and np.all(np.isfinite(Y)) and is_rotation(X[:3, :3]) and is_rotation(Y[:3, :3]):
         res = _residuals(X, Y, G, views, T_cb, camera)
+        res.score, res.pose_rms_mm, res.pose_rms_deg = _score(problem, X, Y, deltas, float(opt.cost))
         refined = Candidate(f"refined (from {start.method})", True, "", X, Y, res, time.perf_counter() - t0)
     else:
-        refined = Candidate("refined", False, "refinement did not converge to a valid transform; discarded.")
+        refined = Candidate("refined", False, "refined: did not converge to a valid transform; discarded.")
         notes.append(refined.note)
     cands.append(refined)
     report(progress, 0.95, "Residuals")
-    best = min((c for c in cands if c.ok), key=lambda c: c.residuals.rms_px)
-    if best.residuals.rms_px > 5.0:
+    best = min((c for c in cands if c.ok), key=lambda c: c.residuals.score)
+    if best.residuals.score > 5.0:
         notes.append(
-            f"The best reprojection RMS is {best.residuals.rms_px:.2f} px, far above the image noise. Check the pose "
-            "format, that angles are in degrees, and that each image belongs to its pose."
+            f"The residuals are {best.residuals.score:.1f}x what the image and robot noise explain "
+            f"(pose corrections {best.residuals.pose_rms_mm:.2f} mm / {best.residuals.pose_rms_deg:.3f} deg RMS). "
+            "Check the pose format, that angles are in degrees, that each image belongs to its pose, "
+            "and the robot's pose noise setting."
         )
     notes.extend(div.hints)
     report(progress, 1.0, "Done")
@@ -443,5 +684,8 @@ def calibrate_hand_eye(
         view_names=names,
         T_cam_board_pnp=T_cb,
         pnp_rms_px=pnp_rms,
+        image_sigma_px=sigma_px,
+        pose_sigma_mm=pose_sigma_mm,
+        pose_sigma_deg=pose_sigma_deg,
         notes=notes,
     )

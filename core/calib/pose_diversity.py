@@ -195,3 +195,61 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
         hints=hints,
         pair_angles_deg=ang,
     )
+
+
+# --------------------------------------------------------------------------- requested poses
+@dataclass(frozen=True)
+class PoseRequest:
+    """One requested robot move, relative to the start pose, in the tool (flange) frame.
+
+    ``rot_deg`` = rotations about tool X, Y, Z (deg), applied in that order about the board
+    centre (the technician reorients the tool, then re-centres the board in the image).
+    """
+
+    index: int
+    rot_deg: tuple[float, float, float]
+    text: str
+
+
+#: The standard sequence: each move adds rotation about a different tool axis.
+_STANDARD_MOVES: tuple[tuple[float, float, float], ...] = (
+    (0, 0, 0), (30, 0, 0), (-30, 0, 0), (0, 30, 0), (0, -30, 0), (0, 0, 60),
+    (0, 0, -60), (22, 22, 30), (-22, 22, -45), (22, -22, 45), (-22, -22, -30), (15, 0, 90),
+)
+
+
+def _request_text(k: int, r: tuple[float, float, float]) -> str:
+    if not any(r):
+        return f"Pose {k + 1}: start pose - board centred in the image, camera square to it, board filling about 2/3 of the view."
+    parts = [f"{'tilt' if a < 2 else 'turn'} {v:+.0f} deg about tool {AXIS_NAMES[a]}" for a, v in enumerate(r) if v]
+    return f"Pose {k + 1}: from the start pose, " + ", then ".join(parts) + "; re-centre the board in the image."
+
+
+def plan_requests(n: int = 12, seed: int = 7) -> list[PoseRequest]:
+    """``n`` requested moves: the 12 standard ones, then pseudo-random combinations (+-25 deg tilts, +-60 deg turns)."""
+    moves = list(_STANDARD_MOVES[: max(0, n)])
+    rng = np.random.default_rng(seed)
+    while len(moves) < n:
+        moves.append((round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-60, 60)))))
+    return [PoseRequest(k, tuple(float(x) for x in m), _request_text(k, m)) for k, m in enumerate(moves)]
+
+
+def request_rotation(req: PoseRequest) -> np.ndarray:
+    """Rotation (3x3, tool frame of the start pose) of a request: R_x(a) R_y(b) R_z(c)."""
+    a, b, c = np.radians(req.rot_deg)
+    rx = cv2.Rodrigues(np.array([a, 0.0, 0.0]))[0]
+    ry = cv2.Rodrigues(np.array([0.0, b, 0.0]))[0]
+    rz = cv2.Rodrigues(np.array([0.0, 0.0, c]))[0]
+    return rx @ ry @ rz
+
+
+def apply_request(T_base_flange_start: np.ndarray, req: PoseRequest, pivot_base_mm: np.ndarray) -> np.ndarray:
+    """Flange pose of a request: the start pose rotated by the request about ``pivot_base_mm`` (mm)."""
+    T0 = np.asarray(T_base_flange_start, float)
+    R0 = T0[:3, :3]
+    Rb = R0 @ request_rotation(req) @ R0.T  # the tool-frame rotation, expressed in the base
+    p = np.asarray(pivot_base_mm, float)
+    T = np.eye(4)
+    T[:3, :3] = Rb @ R0
+    T[:3, 3] = Rb @ (T0[:3, 3] - p) + p
+    return T

@@ -1,7 +1,7 @@
 """Simulated calibration targets: printed boards rendered through the camera, with ground truth.
 
 - ``target_albedo(spec)``: reflectance of the printed sheet in the board frame (mm); NaN off the
-  sheet so the background shows. Chessboard squares and circles are analytic (exact edges);
+  sheet so the background shows. Chessboard squares and circles are analytic and area-filtered over each sample's footprint;
   ChArUco markers come from ``cv2.aruco.generateImageMarker`` at one texel per bit, so their bit
   edges are exact too.
 - ``render_board(camera, T_cam_board, spec, ...)``: a sensor image (uint8) and its truth, with
@@ -29,7 +29,7 @@ import numpy as np
 from calibration_targets.spec import TargetSpec, find_target
 from core.camera import CameraModel, apply_T, make_T, rot_z
 from core.frame import Frame
-from core.sim.render import render_plane
+from core.sim.render import downsample, intersect_plane
 from core.sim.scenes import register_scene
 from core.sim.sensor import expose
 
@@ -46,12 +46,19 @@ def target_albedo(
     black: float = BLACK_ALBEDO,
     white: float = WHITE_ALBEDO,
     hand: bool = False,
-) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """Reflectance function ``fn(x_mm, y_mm) -> albedo`` of the printed target (board frame).
+) -> Callable[..., np.ndarray]:
+    """Reflectance function ``fn(x_mm, y_mm, wx_mm=None, wy_mm=None) -> albedo`` of the printed
+    target (board frame).
 
     The pattern is surrounded by a white margin of ``spec.quiet_mm``; outside the sheet the
     function returns NaN (background shows), except where ``hand`` adds a hand holding the
     bottom edge of the sheet (it covers part of the bottom margin, never the pattern).
+
+    ``wx_mm, wy_mm`` (optional, scalars or arrays like x): the footprint of each sample on the
+    board. When given, chessboard squares and circles are box-filtered analytically over that
+    footprint (exact area integration for edges along the board axes), so edges fall at their
+    true sub-sample position instead of being quantised to the sample grid. Without them the
+    pattern is point-sampled (hard edges).
     """
     sx0, sy0, sx1, sy1 = spec.sheet_extent_mm()
     px0, py0, px1, py1 = spec.pattern_extent_mm()
@@ -65,13 +72,17 @@ def target_albedo(
 
     hand_fn = _hand_fn(spec) if hand else None
 
-    def albedo(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def albedo(x: np.ndarray, y: np.ndarray, wx: Any = None, wy: Any = None) -> np.ndarray:
         x = np.asarray(x, np.float32)
         y = np.asarray(y, np.float32)
         on_sheet = (x >= sx0) & (x <= sx1) & (y >= sy0) & (y <= sy1)
         in_pattern = (x >= px0) & (x < px1) & (y >= py0) & (y < py1)
         a = np.where(on_sheet, np.float32(white), np.float32(np.nan))
-        a = np.where(in_pattern, pattern(x, y), a)
+        sel = np.nonzero(in_pattern)  # evaluate the pattern only where it is printed
+        if sel[0].size:
+            def pick(w):
+                return w[sel] if isinstance(w, np.ndarray) and w.shape == x.shape else w
+            a[sel] = pattern(x[sel], y[sel], pick(wx), pick(wy))
         if hand_fn is not None:
             a = np.where(hand_fn(x, y) & ~in_pattern, np.float32(SKIN_ALBEDO), a)
         return a.astype(np.float32)
@@ -79,13 +90,34 @@ def target_albedo(
     return albedo
 
 
+def _box_square_wave(x: np.ndarray, s: np.float32, w: Any) -> np.ndarray:
+    """Square wave q(x) = +1 on [2ks, (2k+1)s), -1 elsewhere, box-filtered over width w (mm).
+
+    Uses the triangle wave T(x) = s - |x mod 2s - s| (the integral of q):
+    q_w(x) = (T(x + w/2) - T(x - w/2)) / w; w -> 0 gives the sharp square wave.
+    """
+    if w is None:
+        return np.where((np.floor(x / s).astype(np.int32) & 1) == 0, np.float32(1), np.float32(-1))
+    w = np.maximum(np.asarray(w, np.float32), np.float32(1e-6))
+    w = np.minimum(w, 2 * s)  # a wider footprint than one period averages to ~0 anyway
+
+    two_s = np.float32(2 * s)
+    inv_two_s = np.float32(1 / (2 * s))
+
+    def tri(z):
+        return s - np.abs(z - two_s * np.floor(z * inv_two_s) - s)
+
+    return ((tri(x + w / 2) - tri(x - w / 2)) / w).astype(np.float32)
+
+
 def _chess_fn(spec: TargetSpec, black: float, white: float):
     s = np.float32(spec.square_mm)
+    b, wt = np.float32(black), np.float32(white)
 
-    def fn(x, y):
-        i = np.floor(x / s).astype(np.int32)
-        j = np.floor(y / s).astype(np.int32)
-        return np.where(((i + j) & 1) == 0, np.float32(black), np.float32(white))
+    def fn(x, y, wx=None, wy=None):
+        # q(x) q(y) = +1 where floor(x/s) + floor(y/s) is even: the black squares.
+        c = _box_square_wave(x, s, wx) * _box_square_wave(y, s, wy)
+        return wt + (b - wt) * (np.float32(1) + c) * np.float32(0.5)
 
     return fn
 
@@ -96,8 +128,8 @@ def _charuco_tables(spec: TargetSpec) -> tuple[np.ndarray, np.ndarray]:
     board = spec.charuco_board()
     dictionary = spec.aruco_dictionary()
     cells = dictionary.markerSize + 2  # one-bit black border
-    sx, sy = spec.squares
     s = spec.square_mm
+    sx, sy = spec.squares
     lut = -np.ones((sy, sx), np.int32)
     ids = np.asarray(board.getIds()).ravel()
     markers = np.empty((len(ids), cells, cells), np.uint8)
@@ -118,7 +150,7 @@ def _charuco_fn(spec: TargetSpec, black: float, white: float):
     sy, sx = lut.shape
     levels = np.where(markers > 127, np.float32(white), np.float32(black)).astype(np.float32)
 
-    def fn(x, y):
+    def fn(x, y, wx=None, wy=None):
         # OpenCV's board frame has its origin at the outer corner: one square up-left of ours.
         xo, yo = x + s, y + s
         i = np.clip(np.floor(xo / s).astype(np.int32), 0, sx - 1)
@@ -130,29 +162,39 @@ def _charuco_fn(spec: TargetSpec, black: float, white: float):
         cu = np.clip((lu * cells).astype(np.int32), 0, cells - 1)
         cv_ = np.clip((lv * cells).astype(np.int32), 0, cells - 1)
         marker_val = levels[np.maximum(k, 0), cv_, cu]
-        return np.where(inside, marker_val, chess(x, y))
+        return np.where(inside, marker_val, chess(x, y, wx, wy))
 
     return fn
 
 
 def _circles_fn(spec: TargetSpec, black: float, white: float):
     sp = np.float32(spec.spacing_mm)
-    r2 = np.float32((spec.dot_diameter_mm / 2) ** 2)
+    rad = np.float32(spec.dot_diameter_mm / 2)
     cols, rows = spec.cols, spec.rows
     asym = spec.kind == "acircles"
+    b, wt = np.float32(black), np.float32(white)
 
-    def fn(x, y):
-        inside = np.zeros(np.shape(x), bool)
+    def fn(x, y, wx=None, wy=None):
+        cover = np.zeros(np.shape(x), np.float32)  # fraction of the footprint that is dot
         base = np.floor(y / sp).astype(np.int32)
-        for dr in (0, 1):  # the two nearest rows cover every dot a point can lie in
+        for dr in (0, 1):  # the two nearest rows hold every dot a point can lie in
             r = np.clip(base + dr, 0, rows - 1)
             shift = (r & 1).astype(np.float32) if asym else np.float32(0)
             step = np.float32(2.0) if asym else np.float32(1.0)
             c = np.clip(np.rint((x / sp - shift) / step).astype(np.int32), 0, cols - 1)
-            cx = (c * step + shift) * sp
-            cy = r.astype(np.float32) * sp
-            inside |= (x - cx) ** 2 + (y - cy) ** 2 <= r2
-        return np.where(inside, np.float32(black), np.float32(white))
+            dx = x - (c * step + shift) * sp
+            dy = y - r.astype(np.float32) * sp
+            dist = np.sqrt(dx * dx + dy * dy)
+            if wx is None:
+                f = (dist <= rad).astype(np.float32)
+            else:
+                # Box filter across the (locally straight) edge: width of the footprint
+                # projected on the radial direction.
+                inv = 1.0 / np.maximum(dist, 1e-6)
+                wr = np.abs(dx * inv) * wx + np.abs(dy * inv) * wy
+                f = np.clip(0.5 + (rad - dist) / np.maximum(wr, 1e-6), 0.0, 1.0)
+            cover = np.maximum(cover, f)
+        return wt + (b - wt) * cover
 
     return fn
 
@@ -258,8 +300,8 @@ def render_board(
     """
     T_cam_board = np.asarray(T_cam_board, float)
     bg = _background_image(camera, background, supersample)
-    rad = render_plane(camera, T_cam_board, target_albedo(spec, hand=hand), supersample=supersample,
-                       background=bg, illumination=illumination)
+    rad = render_target_radiance(camera, T_cam_board, target_albedo(spec, hand=hand), supersample=supersample,
+                                 background=bg, illumination=illumination)
     rad = _apply_lighting(rad, light_gradient, light_angle_rad, vignetting)
     if color:
         rad = rad[..., None] * np.array([0.88, 1.0, 1.08], np.float32)  # B, G, R
@@ -277,6 +319,61 @@ def render_board(
         "camera": camera.to_dict(),
     }
     return img, truth
+
+
+def render_target_radiance(
+    camera: CameraModel,
+    T_cam_board: np.ndarray,
+    albedo: Callable[..., np.ndarray],
+    supersample: int = 2,
+    background: Any = 0.05,
+    illumination: float = 0.8,
+) -> np.ndarray:
+    """Like ``core.sim.render.render_plane`` (same shading), but passes each sample's footprint
+    on the board (``wx_mm, wy_mm``) to ``albedo`` so that it can area-filter its edges.
+
+    Returns the radiance image (H, W) float32.
+    """
+    x, y, valid = intersect_plane(camera, T_cam_board, supersample)
+    wx, wy = _sample_footprint(x, y)
+    a = np.asarray(albedo(x, y, wx, wy), np.float32)
+    d = camera.ray_map(supersample)
+    n_cam = T_cam_board[:3, 2].astype(np.float32)
+    cosang = np.abs(d @ n_cam) * _inverse_ray_norm(camera, supersample)
+    rad = np.float32(illumination) * a * cosang
+    bg = background(x, y) if callable(background) else background
+    hit = valid & np.isfinite(rad)
+    rad = np.where(hit, rad, bg).astype(np.float32)
+    return downsample(rad, supersample)
+
+
+_INV_NORM_CACHE: dict = {}
+
+
+def _inverse_ray_norm(camera: CameraModel, supersample: int) -> np.ndarray:
+    """1 / |ray| of the camera's ray map (cached per camera geometry)."""
+    key = (supersample, camera.K.tobytes(), camera.dist.tobytes(), camera.size)
+    if key not in _INV_NORM_CACHE:
+        if len(_INV_NORM_CACHE) > 4:
+            _INV_NORM_CACHE.clear()
+        d = camera.ray_map(supersample)
+        _INV_NORM_CACHE[key] = (1.0 / np.sqrt(np.einsum("ijk,ijk->ij", d, d))).astype(np.float32)
+    return _INV_NORM_CACHE[key]
+
+
+def _sample_footprint(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Extent (mm) along board x and y of each sample's footprint: |dx/du| + |dx/dv| etc.
+
+    Forward differences between neighbouring samples (the last row/column repeats); the plane
+    mapping is smooth, so this is the local Jacobian of sample -> board coordinates.
+    """
+    def d(a: np.ndarray, axis: int) -> np.ndarray:
+        g = np.abs(np.diff(a, axis=axis))
+        return np.concatenate([g, np.take(g, [-1], axis=axis)], axis=axis)
+
+    wx = d(x, 1) + d(x, 0)
+    wy = d(y, 1) + d(y, 0)
+    return np.nan_to_num(wx, nan=0.0, posinf=0.0), np.nan_to_num(wy, nan=0.0, posinf=0.0)
 
 
 def _apply_lighting(rad: np.ndarray, gradient: float, angle: float, vignetting: float) -> np.ndarray:

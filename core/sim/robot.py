@@ -54,8 +54,8 @@ def default_T_flange_tcp(torch_length_mm: float = 350.0) -> np.ndarray:
 
 def default_T_flange_cam(
     T_flange_tcp: np.ndarray | None = None,
-    behind_mm: float = 70.0,
-    above_tip_mm: float = 150.0,
+    behind_mm: float = 90.0,
+    above_tip_mm: float = 280.0,
     look_behind_mm: float = 20.0,
     lateral_mm: float = 8.0,
     roll_deg: float = 1.5,

@@ -7,9 +7,10 @@ p(z_i) of L = 256 grey levels z_i = 0..255:
   Woods (so it stays in a readable range);
 - entropy e = -sum p(z_i) log2 p(z_i), bits.
 
-Heights become grey levels by ``to_grey``: a linear map of [mean - k Sq, mean + k Sq] onto
-0..255 (k = 3 by default, clipped), i.e. per-map normalisation, as a depth image is usually
-shown. The paper does not say how it mapped depth to grey; this choice is stated in docs.
+Heights become grey levels by ``to_grey``: by default a linear map of [min, max] of the map onto
+0..255 (per-map normalisation, the usual way a depth map is shown as an image); ``mode="sigma"``
+maps mean +- 3 Sq instead (clipped), which is robust to single spikes. The paper does not say
+how it mapped depth to grey; this choice is stated in docs/surface.md.
 """
 from __future__ import annotations
 
@@ -20,15 +21,22 @@ import numpy as np
 LEVELS = 256
 
 
-def to_grey(z: np.ndarray, k_sigma: float = 3.0) -> np.ndarray:
-    """uint8 image of the heights: mean +- k_sigma * Sq mapped to 0..255 (NaN -> mid-grey)."""
+def to_grey(z: np.ndarray, mode: str = "minmax", k_sigma: float = 3.0) -> np.ndarray:
+    """uint8 image of the heights (NaN -> the mean's grey level); see the module docstring."""
     v = z[np.isfinite(z)]
     if v.size == 0:
         return np.full(z.shape, 128, np.uint8)
-    m, s = float(v.mean()), float(v.std())
-    if s == 0:
+    m = float(v.mean())
+    if mode == "minmax":
+        lo, hi = float(v.min()), float(v.max())
+    elif mode == "sigma":
+        s = float(v.std())
+        lo, hi = m - k_sigma * s, m + k_sigma * s
+    else:
+        raise ValueError(f"mode must be 'minmax' or 'sigma', not {mode!r}")
+    if hi <= lo:
         return np.full(z.shape, 128, np.uint8)
-    g = (np.nan_to_num(z, nan=m) - (m - k_sigma * s)) / (2 * k_sigma * s) * (LEVELS - 1)
+    g = (np.nan_to_num(z, nan=m) - lo) / (hi - lo) * (LEVELS - 1)
     return np.clip(np.rint(g), 0, LEVELS - 1).astype(np.uint8)
 
 

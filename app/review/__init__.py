@@ -1,0 +1,1 @@
+"""The Review workspace: stored sessions (recordings folder + the SQLite catalog)."""

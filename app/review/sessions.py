@@ -1,0 +1,102 @@
+"""Listing stored sessions for the Review workspace (no Qt: runs in a worker thread).
+
+Sources of sessions:
+- every recording folder (a folder with ``manifest.json``) directly under ``<data_dir>/recordings``;
+- every entry of the SQLite catalog (``core.io.catalog``), wherever its path is.
+Both are merged by absolute path. The list reads only manifests and catalog rows (fast);
+``session_details`` does the full ``describe()`` (which checks every frame) for one session.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.io.catalog import Catalog
+
+
+@dataclass
+class SessionRow:
+    """One line of the Review list."""
+
+    path: str
+    kind: str = "recording"
+    created: str = ""
+    source: str = ""
+    frames: int | None = None
+    duration_s: float | None = None
+    closed: bool | None = None
+    indexed: bool = False
+    catalog_id: int | None = None
+    exists: bool = True
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return Path(self.path).name
+
+    @property
+    def status(self) -> str:
+        if not self.exists:
+            return "missing"
+        if self.closed is False:
+            return "not closed"
+        return "indexed" if self.indexed else "on disk"
+
+
+def _manifest_row(folder: Path) -> SessionRow | None:
+    try:
+        m = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return SessionRow(path=str(folder.resolve()), created="", source="(damaged manifest)", closed=False)
+    if not isinstance(m, dict) or m.get("format") != "weldscope-recording":
+        return None
+    return SessionRow(path=str(folder.resolve()), created=str(m.get("created") or ""), source=str(m.get("source") or ""),
+                      frames=m.get("frame_count"), closed=bool(m.get("closed")))
+
+
+def list_sessions(recordings_dir: str | Path, catalog_path: str | Path | None) -> list[SessionRow]:
+    """All sessions, newest first."""
+    rows: dict[str, SessionRow] = {}
+    rdir = Path(recordings_dir)
+    if rdir.is_dir():
+        for sub in sorted(rdir.iterdir()):
+            if sub.is_dir() and (sub / "manifest.json").exists():
+                r = _manifest_row(sub)
+                if r is not None:
+                    rows[r.path] = r
+    if catalog_path is not None and Path(catalog_path).exists():
+        for s in Catalog(catalog_path).list():
+            r = rows.get(s.path)
+            summ = s.summary or {}
+            if r is None:
+                r = SessionRow(path=s.path, kind=s.kind, created=s.created, exists=s.exists)
+                if s.exists and (Path(s.path) / "manifest.json").exists():
+                    m = _manifest_row(Path(s.path))
+                    if m is not None:
+                        r.closed, r.source = m.closed, m.source
+                rows[s.path] = r
+            r.kind, r.indexed, r.catalog_id, r.summary = s.kind, True, s.id, summ
+            r.created = r.created or s.created
+            r.source = r.source or str(summ.get("source") or "")
+            if summ.get("frames") is not None:
+                r.frames = summ.get("frames")
+            if summ.get("duration_s") is not None:
+                r.duration_s = float(summ["duration_s"])
+    return sorted(rows.values(), key=lambda r: (r.created, r.path), reverse=True)
+
+
+def session_details(path: str | Path) -> dict[str, Any]:
+    """``describe()`` of a recording plus its first frame (``"thumbnail"``: ndarray or None)."""
+    from core.io.recording import describe, open_recording
+
+    info = describe(path)
+    thumb: np.ndarray | None = None
+    if info.get("frames"):
+        rec = open_recording(path)
+        thumb = rec.frame(0).image
+    info["thumbnail"] = thumb
+    return info

@@ -1,0 +1,310 @@
+"""The Review workspace: stored sessions, their details, and replay in Inspect.
+
+Lists the recordings under ``<data_dir>/recordings`` and everything in the session catalog
+(``<data_dir>/catalog.sqlite``). Selecting one shows its ``describe()`` information and first
+frame; "Replay in Inspect" makes it the active source (``context.request_source("replay:DIR")``)
+and emits ``replay_requested`` so the main window switches to Inspect. "Add to catalog..."
+indexes a recording folder stored elsewhere; "Remove from list" removes the catalog entry only
+(files are never deleted here). Listing and describing run in worker threads.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from PySide6.QtCore import QUrl, Qt, Signal
+from PySide6.QtGui import QColor, QDesktopServices
+from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QFrame, QHBoxLayout, QHeaderView, QLabel,
+                               QPushButton, QSplitter, QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout,
+                               QWidget)
+
+from app.review.sessions import SessionRow, list_sessions, session_details
+from app.workers import run_task
+from core.io.catalog import CATALOG_FILENAME, Catalog
+from widgets.image_view import ImageView
+
+log = logging.getLogger(__name__)
+
+COLUMNS = ["Created", "Name", "Kind", "Frames", "Duration", "Source", "Status"]
+STATUS_COLOURS = {"indexed": "#2e9d4f", "on disk": "#aab4be", "not closed": "#d49a00", "missing": "#c8372d"}
+
+
+def _fmt_created(s: str) -> str:
+    return s.replace("T", "  ").split("+")[0] if s else ""
+
+
+class ReviewWorkspace(QWidget):
+    replay_requested = Signal(str)
+    sessions_loaded = Signal(int)
+    details_loaded = Signal(str)
+
+    def __init__(self, context: Any, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.context = context
+        self.rows: list[SessionRow] = []
+        self.details: dict[str, Any] | None = None
+        self._detail_request = 0
+        self._tasks: list[Any] = []
+
+        root = QVBoxLayout(self)
+        root.setContentsMargins(0, 0, 0, 0)
+        root.setSpacing(0)
+        bar = QFrame()
+        bar.setObjectName("modeBar")
+        bl = QHBoxLayout(bar)
+        bl.setContentsMargins(12, 8, 12, 8)
+        title = QLabel("Stored sessions")
+        title.setObjectName("pageTitle")
+        bl.addWidget(title)
+        self.count_label = QLabel("")
+        self.count_label.setObjectName("pageSubtitle")
+        bl.addWidget(self.count_label)
+        bl.addStretch(1)
+        self.refresh_button = QPushButton("\u21bb  Refresh")
+        self.add_button = QPushButton("Add to catalog\u2026")
+        self.remove_button = QPushButton("Remove from list")
+        self.open_button = QPushButton("Open folder")
+        self.replay_button = QPushButton("\u25b6  Replay in Inspect")
+        self.replay_button.setObjectName("primaryButton")
+        self.remove_button.setToolTip("Removes the catalog entry only; the files stay on disk")
+        for b in (self.refresh_button, self.add_button, self.remove_button, self.open_button, self.replay_button):
+            bl.addWidget(b)
+        self.refresh_button.clicked.connect(self.refresh)
+        self.add_button.clicked.connect(self._ask_add)
+        self.remove_button.clicked.connect(self.remove_selected)
+        self.open_button.clicked.connect(self._open_folder)
+        self.replay_button.clicked.connect(self.replay_selected)
+        root.addWidget(bar)
+
+        split = QSplitter(Qt.Orientation.Horizontal)
+        self.table = QTableWidget(0, len(COLUMNS))
+        self.table.setHorizontalHeaderLabels(COLUMNS)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table.setAlternatingRowColors(True)
+        self.table.verticalHeader().setVisible(False)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        self.table.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
+        self.table.itemSelectionChanged.connect(self._on_selection)
+        self.table.itemDoubleClicked.connect(lambda *_: self.replay_selected())
+        split.addWidget(self.table)
+
+        right = QWidget()
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(10, 10, 10, 10)
+        self.detail_title = QLabel("Select a session")
+        self.detail_title.setObjectName("panelTitle")
+        self.detail_title.setWordWrap(True)
+        rl.addWidget(self.detail_title)
+        self.thumb = ImageView(placeholder="No session selected")
+        self.thumb.setMinimumHeight(220)
+        rl.addWidget(self.thumb, 3)
+        self.info = QTextBrowser()
+        self.info.setOpenLinks(False)
+        rl.addWidget(self.info, 2)
+        split.addWidget(right)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 2)
+        split.setSizes([820, 560])
+        root.addWidget(split, 1)
+
+        self.empty_label = QLabel("No stored sessions yet. Record one in Inspect (\u25cf Record), or add a "
+                                  "recording folder with \u201cAdd to catalog\u2026\u201d.")
+        self.empty_label.setObjectName("placeholderText")
+        self.empty_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.empty_label.setWordWrap(True)
+        root.addWidget(self.empty_label)
+        self.empty_label.hide()
+
+        runner = getattr(context, "source_runner", None)
+        if runner is not None:
+            runner.recording_finished.connect(lambda *_: self.refresh())
+        self._update_buttons()
+        self.refresh()
+
+    # ---------------------------------------------------------------- paths
+    @property
+    def recordings_dir(self) -> Path:
+        return Path(self.context.data_dir) / "recordings"
+
+    @property
+    def catalog_path(self) -> Path:
+        return Path(self.context.data_dir) / CATALOG_FILENAME
+
+    # ---------------------------------------------------------------- list
+    def refresh(self) -> None:
+        """Reload the session list (worker thread)."""
+        self.count_label.setText("loading\u2026")
+        t = run_task(self, list_sessions, self.recordings_dir, self.catalog_path,
+                     on_done=self._on_sessions, on_error=self._on_error)
+        self._tasks = [x for x in self._tasks if x.running] + [t]
+
+    def _on_sessions(self, rows: list[SessionRow]) -> None:
+        selected = self.selected_path()
+        self.rows = list(rows)
+        self.table.setRowCount(len(self.rows))
+        for r, s in enumerate(self.rows):
+            dur = f"{s.duration_s:.1f} s" if s.duration_s is not None else ""
+            vals = [_fmt_created(s.created), s.name, s.kind, "" if s.frames is None else str(s.frames), dur,
+                    s.source, s.status]
+            for c, v in enumerate(vals):
+                item = QTableWidgetItem(v)
+                item.setToolTip(s.path)
+                if c == len(vals) - 1:
+                    item.setForeground(QColor(STATUS_COLOURS.get(s.status, "#aab4be")))
+                self.table.setItem(r, c, item)
+        n = len(self.rows)
+        self.count_label.setText(f"{n} session{'s' if n != 1 else ''}   \u2013   {self.recordings_dir}")
+        self.empty_label.setVisible(n == 0)
+        if selected:
+            self.select_path(selected)
+        elif n:
+            self.table.selectRow(0)
+        self._update_buttons()
+        self.sessions_loaded.emit(n)
+
+    def _on_error(self, exc: BaseException, tb: str) -> None:
+        log.info("review: %s", tb)
+        self.count_label.setText("")
+        self.context.source_error.emit(str(exc))
+
+    def selected_row(self) -> SessionRow | None:
+        rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
+        if not rows:
+            return None
+        i = rows[0].row()
+        return self.rows[i] if 0 <= i < len(self.rows) else None
+
+    def selected_path(self) -> str | None:
+        r = self.selected_row()
+        return r.path if r else None
+
+    def select_path(self, path: str) -> bool:
+        p = str(Path(path).resolve())
+        for i, r in enumerate(self.rows):
+            if r.path == p:
+                self.table.selectRow(i)
+                return True
+        return False
+
+    def _update_buttons(self) -> None:
+        r = self.selected_row()
+        self.replay_button.setEnabled(bool(r and r.exists and r.kind == "recording"))
+        self.open_button.setEnabled(bool(r and r.exists))
+        self.remove_button.setEnabled(bool(r and r.indexed))
+
+    # ---------------------------------------------------------------- details
+    def _on_selection(self) -> None:
+        self._update_buttons()
+        r = self.selected_row()
+        self._detail_request += 1
+        if r is None:
+            return
+        self.detail_title.setText(r.name)
+        if not r.exists:
+            self.thumb.clear()
+            self.info.setHtml(f"<p style='color:#ff8a80'><b>Missing:</b> {r.path} is no longer on disk. "
+                              "Remove it from the list, or restore the folder.</p>")
+            return
+        if r.kind != "recording":
+            self.thumb.clear()
+            self.info.setHtml(self._summary_html(r.summary, r.path))
+            return
+        self.info.setHtml("<p>Reading the recording\u2026</p>")
+        req = self._detail_request
+        t = run_task(self, session_details, r.path,
+                     on_done=lambda info, req=req: self._on_details(req, info),
+                     on_error=lambda exc, tb, req=req: self._on_details_error(req, exc))
+        self._tasks = [x for x in self._tasks if x.running] + [t]
+
+    def _on_details(self, req: int, info: dict[str, Any]) -> None:
+        if req != self._detail_request:
+            return  # the user selected another session meanwhile
+        self.details = info
+        thumb = info.get("thumbnail")
+        self.thumb.set_image(thumb) if thumb is not None else self.thumb.clear()
+        self.info.setHtml(self._summary_html({k: v for k, v in info.items() if k != "thumbnail"}, info.get("folder", "")))
+        self.details_loaded.emit(str(info.get("folder", "")))
+
+    def _on_details_error(self, req: int, exc: BaseException) -> None:
+        if req != self._detail_request:
+            return
+        self.details = None
+        self.thumb.clear()
+        self.info.setHtml(f"<p style='color:#ff8a80'><b>Cannot read this session:</b> {exc}</p>")
+
+    @staticmethod
+    def _summary_html(info: dict[str, Any], path: str) -> str:
+        rows = []
+        warnings = info.get("warnings") or []
+        order = ["source", "created", "frames", "fps", "duration_s", "image", "stereo", "closed", "event_streams",
+                 "format", "schema_version", "settings"]
+        keys = [k for k in order if k in info] + [k for k in info if k not in order and k not in ("warnings", "folder")]
+        for k in keys:
+            v = info[k]
+            if isinstance(v, dict):
+                v = ", ".join(f"{a}: {b}" for a, b in v.items()) if v else "\u2014"
+            elif isinstance(v, list):
+                v = ", ".join(map(str, v)) if v else "\u2014"
+            elif v is None:
+                v = "\u2014"
+            rows.append(f"<tr><td style='color:#9aa5b0;padding-right:14px'>{k.replace('_', ' ')}</td>"
+                        f"<td><b>{v}</b></td></tr>")
+        html = ""
+        if warnings:
+            html += "".join(f"<p style='color:#ffcc66'><b>\u26a0 {w}</b></p>" for w in warnings)
+        html += f"<table>{''.join(rows)}</table><p style='color:#9aa5b0'>{path}</p>"
+        return html
+
+    # ---------------------------------------------------------------- actions
+    def replay_selected(self) -> None:
+        r = self.selected_row()
+        if r is None or not r.exists or r.kind != "recording":
+            return
+        self.context.request_source(f"replay:{r.path}")
+        self.replay_requested.emit(r.path)
+
+    def add_folder(self, folder: str | Path) -> int:
+        """Index recording ``folder`` in the catalog (GUI thread: reads the manifest only)."""
+        from core.errors import InputError
+
+        folder = Path(folder)
+        m = folder / "manifest.json"
+        if not m.exists():
+            raise InputError(f"{folder} is not a Weldscope recording (no manifest.json). Choose a recording folder.")
+        try:
+            manifest = json.loads(m.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise InputError(f"{m} is damaged ({exc}).") from exc
+        sid = Catalog(self.catalog_path).add(
+            "recording", folder, created=manifest.get("created"),
+            summary={"source": manifest.get("source"), "frames": manifest.get("frame_count"),
+                     "image": manifest.get("image")})
+        self.refresh()
+        return sid
+
+    def _ask_add(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Choose a recording folder to add to the catalog")
+        if folder:
+            from core.errors import WeldscopeError
+
+            try:
+                self.add_folder(folder)
+            except WeldscopeError as exc:
+                self.context.source_error.emit(str(exc))
+
+    def remove_selected(self) -> None:
+        r = self.selected_row()
+        if r is None or not r.indexed:
+            return
+        Catalog(self.catalog_path).remove(r.path)
+        self.context.status_message.emit(f"Removed {r.name} from the catalog (files kept).")
+        self.refresh()
+
+    def _open_folder(self) -> None:
+        r = self.selected_row()
+        if r is not None and r.exists:
+            QDesktopServices.openUrl(QUrl.fromLocalFile(r.path))
