@@ -44,6 +44,9 @@ _GLYPHS = {"calibrate": "\u25ce", "inspect": "\u25c9", "review": "\u2630"}
 
 def ensure_app(argv: list[str] | None = None) -> QApplication:
     """The QApplication (created once) with the Weldscope name, icon and stylesheet."""
+    from widgets.qt_refcount_guard import apply as apply_refcount_guard
+
+    apply_refcount_guard()
     app = QApplication.instance()
     if app is None:
         QApplication.setAttribute(Qt.ApplicationAttribute.AA_ShareOpenGLContexts, True)
@@ -293,6 +296,15 @@ def run_gui(source: str | None = None, argv: list[str] | None = None) -> int:
     window.show()
     spec = source or context.settings.get("source", "sim") or "sim"
     QTimer.singleShot(0, lambda: window.start_source(spec))
+    # Ctrl+C in the terminal closes the window cleanly (Qt's loop would otherwise swallow it)
+    import signal
+
+    signal.signal(signal.SIGINT, lambda *_: window.close())
+    signal.signal(signal.SIGTERM, lambda *_: window.close())
+    wake = QTimer()
+    wake.timeout.connect(lambda: None)   # lets Python run its signal handlers
+    wake.start(250)
     code = app.exec()
+    wake.stop()
     window.shutdown()
     return int(code)

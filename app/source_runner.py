@@ -37,6 +37,10 @@ from core.errors import WeldscopeError
 
 log = logging.getLogger(__name__)
 
+#: Every reader thread that may still run, whoever owns it: a QThread object destroyed while its
+#: thread runs aborts the process, so references are kept here until the thread has finished.
+_LIVE_READERS: set["_ReaderThread"] = set()
+
 #: Extra options per source kind for the live GUI (the simulated cell loops forever).
 GUI_SOURCE_OPTIONS: dict[str, dict[str, Any]] = {"sim": {"loop": True}, "replay": {}, "camera": {}}
 
@@ -241,6 +245,33 @@ class _ReaderThread(QThread):
                 log.info("closing %s: %s", self.spec, traceback.format_exc())
 
 
+def _reap_finished() -> None:
+    for t in list(_LIVE_READERS):
+        if t.isFinished():
+            _LIVE_READERS.discard(t)
+
+
+def live_reader_threads() -> int:
+    """Reader threads of any runner still running."""
+    _reap_finished()
+    return sum(1 for t in _LIVE_READERS if t.isRunning())
+
+
+def stop_all_readers(timeout_ms: int = 3000) -> bool:
+    """Ask every reader thread to stop and wait (``timeout_ms`` in total); True if all ended.
+    For shutdown paths and test teardown."""
+    deadline = time.monotonic() + timeout_ms / 1000.0
+    threads = list(_LIVE_READERS)
+    for t in threads:
+        t.stop_recording()
+        t.request_stop()
+    ok = True
+    for t in threads:
+        ok &= t.wait(max(0, int((deadline - time.monotonic()) * 1000)))
+    _reap_finished()
+    return ok
+
+
 class SourceRunner(QObject):
     """Owns the reader thread of the active source; lives on the GUI thread."""
 
@@ -286,6 +317,7 @@ class SourceRunner(QObject):
         t.recording_stopped.connect(self._on_recording_stopped)
         self._thread = t
         self._set_state("opening")
+        _LIVE_READERS.add(t)
         t.start()
 
     def close_source(self) -> None:
@@ -309,6 +341,7 @@ class SourceRunner(QObject):
     @Slot()
     def _reap(self) -> None:
         self._retiring = [t for t in self._retiring if not t.isFinished()]
+        _reap_finished()
 
     def shutdown(self, timeout_ms: int = 3000) -> bool:
         """Stop every reader thread, waiting at most ``timeout_ms`` in total. True if all ended."""

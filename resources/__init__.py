@@ -12,6 +12,9 @@ def path(name: str) -> Path:
 
 
 def stylesheet() -> str:
-    """The application stylesheet text ("" when the file is missing)."""
+    """The application stylesheet text ("" when the file is missing); ``@RES@`` in it is
+    replaced by this folder's path (for the arrow and tick images)."""
     p = path("style.qss")
-    return p.read_text(encoding="utf-8") if p.exists() else ""
+    if not p.exists():
+        return ""
+    return p.read_text(encoding="utf-8").replace("@RES@", RESOURCES.as_posix())

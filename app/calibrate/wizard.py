@@ -106,8 +106,8 @@ class CalibrationWizard(QWidget):
         self.step_list.setMinimumWidth(270)
         self.step_list.setMaximumWidth(340)
         ll.addWidget(self.step_list, 1)
-        legend = QLabel("  ".join(f"<span style='color:{STATE_COLOURS[s]}'>\u25cf</span> {STATE_TEXT[s].split(' ')[0]}"
-                                  for s in ("not done", "done", "stale")))
+        legend = QLabel("   ".join(f"<span style='color:{STATE_COLOURS[s]}'>\u25cf</span> {s.capitalize()}"
+                                   for s in ("not done", "done", "stale")))
         legend.setObjectName("pageSubtitle")
         legend.setContentsMargins(12, 8, 8, 10)
         ll.addWidget(legend)

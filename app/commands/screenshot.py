@@ -72,8 +72,12 @@ def capture(window, out: Path) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     if not pix.save(str(out), "PNG"):
         raise InputError(f"Could not write {out}; check that the folder is writable.")
+    rects = []
+    for v in views:
+        tl = v.mapTo(window, QPoint(0, 0))
+        rects.append([tl.x(), tl.y(), v.width(), v.height()])
     return {"out": str(out), "width": pix.width(), "height": pix.height(), "views_3d": len(views),
-            "views_3d_composited": patched}
+            "views_3d_rects": rects, "views_3d_composited": patched}
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -117,10 +121,12 @@ def handler(args: argparse.Namespace) -> int:
     timer.start(100)
     loop.exec()
     timer.stop()
-    # let the last frame paint and the 3-D view render
-    end = time.monotonic() + 0.4
-    while time.monotonic() < end:
-        app.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 50)
+    # let the last frame paint and the 3-D view render. (Not app.processEvents(flags, ms) in a
+    # loop: in PySide6 6.12 on Python 3.11 that overload leaks a reference to None per call and
+    # aborts the process with "none_dealloc".)
+    settle = QEventLoop()
+    QTimer.singleShot(400, settle.quit)
+    settle.exec()
     state = {"workspace": window.current_workspace(), "source": spec, "frames_received": frames["n"],
              "source_state": window.runner.state, "source_fps": round(window.runner.fps, 2),
              "source_error": window.runner.error}

@@ -17,7 +17,7 @@ from typing import Any
 from PySide6.QtCore import QUrl, Qt, Signal
 from PySide6.QtGui import QColor, QDesktopServices
 from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QFrame, QHBoxLayout, QHeaderView, QLabel,
-                               QPushButton, QSplitter, QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout,
+                               QPushButton, QSplitter, QStackedWidget, QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout,
                                QWidget)
 
 from app.review.sessions import SessionRow, list_sessions, session_details
@@ -79,6 +79,7 @@ class ReviewWorkspace(QWidget):
         root.addWidget(bar)
 
         split = QSplitter(Qt.Orientation.Horizontal)
+        self.list_stack = QStackedWidget()
         self.table = QTableWidget(0, len(COLUMNS))
         self.table.setHorizontalHeaderLabels(COLUMNS)
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
@@ -90,7 +91,14 @@ class ReviewWorkspace(QWidget):
         self.table.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.table.itemSelectionChanged.connect(self._on_selection)
         self.table.itemDoubleClicked.connect(lambda *_: self.replay_selected())
-        split.addWidget(self.table)
+        self.empty_label = QLabel("No stored sessions yet.\n\nRecord one in Inspect (\u25cf Record), or add a "
+                                  "recording folder with \u201cAdd to catalog\u2026\u201d.")
+        self.empty_label.setObjectName("placeholderText")
+        self.empty_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.empty_label.setWordWrap(True)
+        self.list_stack.addWidget(self.table)
+        self.list_stack.addWidget(self.empty_label)
+        split.addWidget(self.list_stack)
 
         right = QWidget()
         rl = QVBoxLayout(right)
@@ -110,14 +118,6 @@ class ReviewWorkspace(QWidget):
         split.setStretchFactor(1, 2)
         split.setSizes([820, 560])
         root.addWidget(split, 1)
-
-        self.empty_label = QLabel("No stored sessions yet. Record one in Inspect (\u25cf Record), or add a "
-                                  "recording folder with \u201cAdd to catalog\u2026\u201d.")
-        self.empty_label.setObjectName("placeholderText")
-        self.empty_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
-        self.empty_label.setWordWrap(True)
-        root.addWidget(self.empty_label)
-        self.empty_label.hide()
 
         runner = getattr(context, "source_runner", None)
         if runner is not None:
@@ -157,8 +157,9 @@ class ReviewWorkspace(QWidget):
                     item.setForeground(QColor(STATUS_COLOURS.get(s.status, "#aab4be")))
                 self.table.setItem(r, c, item)
         n = len(self.rows)
-        self.count_label.setText(f"{n} session{'s' if n != 1 else ''}   \u2013   {self.recordings_dir}")
-        self.empty_label.setVisible(n == 0)
+        self.count_label.setText(f"{n} session{'s' if n != 1 else ''}")
+        self.count_label.setToolTip(f"Recordings folder: {self.recordings_dir}\nCatalog: {self.catalog_path}")
+        self.list_stack.setCurrentWidget(self.table if n else self.empty_label)
         if selected:
             self.select_path(selected)
         elif n:

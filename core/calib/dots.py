@@ -6,7 +6,9 @@ Pipeline for one image (``detect_plane``):
    is dark there too); it is divided by a local paper-white estimate (grey closing, so uneven
    light and vignetting cancel), giving a "darkness" 0 (paper) .. 1 (black). Blobs are the
    8-connected regions with darkness > ``support_level``, kept when their peak darkness
-   exceeds ``peak_level``, their area is plausible and they do not touch the border. The
+   exceeds ``peak_level``, their area is within 0.55-1.8 x the median dot area, they are
+   symmetric (centroid near the bounding-box centre: a dot cut by an occluding edge is
+   dropped rather than used with a biased centroid) and they do not touch the border. The
    centroid is the darkness-weighted mean (weights darkness - support_level, so the weight
    goes to 0 at the blob edge), sub-pixel, (u, v) = (column, row) px.
 2. Red origin: per blob, the weighted mean of R/R_paper - (B+G)/(B+G)_paper ("redness"); black
@@ -36,6 +38,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from core.errors import InputError
@@ -63,6 +66,9 @@ class DotParams:
     support_level: float = 0.12   #: darkness of a blob's support
     peak_level: float = 0.35      #: darkness a real dot reaches at its centre
     min_area_px: int = 6
+    min_area_ratio: float = 0.55  #: blob area vs the median dot area (cut dots are smaller)
+    max_area_ratio: float = 1.8   #: merged blobs are larger
+    max_asymmetry: float = 0.1    #: centroid offset from the bounding-box centre / box size
     origin_min_redness: float = 0.25
     match_tol: float = 0.3        #: growth: accept a blob within this fraction of a cell spacing
     trim_tol: float = 0.25        #: consistency: trim dots off the grid model by this many spacings
@@ -175,8 +181,7 @@ def detect_dots(image: np.ndarray, params: DotParams = DotParams()) -> Blobs:
     sw = np.bincount(lab, w, n)
     su = np.bincount(lab, w * uu, n)
     sv = np.bincount(lab, w * vv, n)
-    peak = np.zeros(n)
-    np.maximum.at(peak, lab, dark.ravel())
+    peak = np.asarray(ndimage.maximum(dark, labels, np.arange(n)), float)
     if colour:
         bg_r = paper(img[..., 2])
         red = (img[..., 2] / bg_r - gb / bg_gb).ravel()
@@ -191,9 +196,17 @@ def detect_dots(image: np.ndarray, params: DotParams = DotParams()) -> Blobs:
     keep &= (x0 > 0) & (y0 > 0) & (x1 < W - 1) & (y1 < H - 1)
     if keep.sum() >= 5:
         med = np.median(area[keep])
-        keep &= (area >= 0.3 * med) & (area <= 2.5 * med)
+        keep &= (area >= params.min_area_ratio * med) & (area <= params.max_area_ratio * med)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cu, cv_ = su / sw, sv / sw
+    # symmetric blobs only: a dot cut by an occluding edge or merged with dirt has its centroid
+    # off the centre of its bounding box (its centroid would be biased)
+    bw, bh = (x1 - x0 + 1).astype(float), (y1 - y0 + 1).astype(float)
+    off_u = np.abs(cu - (x0 + x1) / 2.0)
+    off_v = np.abs(cv_ - (y0 + y1) / 2.0)
+    keep &= (off_u <= np.maximum(0.75, params.max_asymmetry * bw)) & (off_v <= np.maximum(0.75, params.max_asymmetry * bh))
     idx = np.flatnonzero(keep)
-    uv = np.column_stack([su[idx] / sw[idx], sv[idx] / sw[idx]])
+    uv = np.column_stack([cu[idx], cv_[idx]])
     return Blobs(uv, area[idx], peak[idx], redness[idx])
 
 
@@ -257,6 +270,7 @@ def index_grid(uv: np.ndarray, origin: int, params: DotParams = DotParams(),
         return index, assigned, float("nan")
     e_a, e_b, spacing = lattice_steps(uv) if M >= 3 else (np.array([-10.0, 0]), np.array([0, -10.0]), 10.0)
     n = 2 * radius + 1
+    tried = np.zeros((n, n), bool)
     G = np.full((n, n, 2), np.nan)     # pixel of cell (b, a) at [b + radius, a + radius]
     owner = np.full((n, n), -1, int)
     G[radius, radius] = uv[origin]
@@ -267,12 +281,17 @@ def index_grid(uv: np.ndarray, origin: int, params: DotParams = DotParams(),
     dirs = [(1, 0), (-1, 0), (0, 1), (0, -1)]
     step_vec = {(1, 0): e_a, (-1, 0): -e_a, (0, 1): e_b, (0, -1): -e_b}
     for _wave in range(4 * n):
-        known = np.isfinite(G[..., 0])
-        preds, counts = np.zeros_like(G), np.zeros(G.shape[:2])
-        fallback = np.full_like(G, np.nan)
+        known_all = np.isfinite(G[..., 0])
+        kb, ka = np.nonzero(known_all)
+        b0, b1 = max(kb.min() - 2, 0), min(kb.max() + 3, n)
+        a0, a1 = max(ka.min() - 2, 0), min(ka.max() + 3, n)
+        Gs = G[b0:b1, a0:a1]  # work on the bounding box of the known cells (+2)
+        known = known_all[b0:b1, a0:a1]
+        preds, counts = np.zeros_like(Gs), np.zeros(Gs.shape[:2])
+        fallback = np.full_like(Gs, np.nan)
         for da, db in dirs:
-            p1 = _shift(G, da, db)          # p(c - d)
-            p2 = _shift(G, 2 * da, 2 * db)  # p(c - 2d)
+            p1 = _shift(Gs, da, db)          # p(c - d)
+            p2 = _shift(Gs, 2 * da, 2 * db)  # p(c - 2d)
             lin = 2 * p1 - p2
             ok = np.isfinite(lin[..., 0])
             preds[ok] += lin[ok]
@@ -281,28 +300,36 @@ def index_grid(uv: np.ndarray, origin: int, params: DotParams = DotParams(),
             take = np.isnan(fallback[..., 0]) & np.isfinite(fb[..., 0])
             fallback[take] = fb[take]
         for (da1, db1), (da2, db2) in (((1, 0), (0, 1)), ((1, 0), (0, -1)), ((-1, 0), (0, 1)), ((-1, 0), (0, -1))):
-            par = _shift(G, da1, db1) + _shift(G, da2, db2) - _shift(G, da1 + da2, db1 + db2)
+            par = _shift(Gs, da1, db1) + _shift(Gs, da2, db2) - _shift(Gs, da1 + da2, db1 + db2)
             ok = np.isfinite(par[..., 0])
             preds[ok] += par[ok]
             counts[ok] += 1
         with np.errstate(invalid="ignore", divide="ignore"):
             pred = np.where(counts[..., None] > 0, preds / np.maximum(counts, 1)[..., None], fallback)
-        frontier = ~known & np.isfinite(pred[..., 0])
+        frontier = ~known & np.isfinite(pred[..., 0]) & ~tried[b0:b1, a0:a1]
         if not frontier.any():
             break
         fb_, fa_ = np.nonzero(frontier)
         P = pred[fb_, fa_]
+        fb_, fa_ = fb_ + b0, fa_ + a0
         d, j = tree.query(P, k=1)
         ok = (d < tol) & ~assigned[j]
         # one blob claimed by several cells: keep none of them this wave
         uj, cnt = np.unique(j[ok], return_counts=True)
-        dup = set(uj[cnt > 1].tolist())
-        ok &= np.array([jj not in dup for jj in j], bool) if dup else True
+        if np.any(cnt > 1):
+            ok &= ~np.isin(j, uj[cnt > 1])
+        # cells with nothing near their prediction are not retried until a neighbour changes
+        tried[fb_[~ok], fa_[~ok]] = True
         if not np.any(ok):
             break
         G[fb_[ok], fa_[ok]] = uv[j[ok]]
         owner[fb_[ok], fa_[ok]] = j[ok]
         assigned[j[ok]] = True
+        # new neighbours give new predictions: let the cells around new dots be tried again
+        nb = np.zeros((n, n), bool)
+        nb[fb_[ok], fa_[ok]] = True
+        nb = cv2.dilate(nb.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        tried &= ~nb
     bb, aa = np.nonzero(owner >= 0)
     ids = owner[bb, aa]
     index[ids, 0] = aa - radius
@@ -396,13 +423,17 @@ def detect_plane(image: np.ndarray, target=None, params: DotParams = DotParams()
                           f"{what}: {int(out.sum())} dots were indexed beyond the printed grid "
                           f"(a {target.a_min}..{target.a_max}, b {target.b_min}..{target.b_max}); "
                           "check the target definition or re-take the plane.")
-        if coef is not None:
-            allab = target.indices()
-            pred = _poly_terms(allab / scale) @ coef
-            m = 1.0 * spacing
-            visible = (pred[:, 0] >= m) & (pred[:, 0] <= W - 1 - m) & (pred[:, 1] >= m) & (pred[:, 1] <= H - 1 - m)
-            expected = int(visible.sum())
-            det.coverage = min(1.0, det.n_indexed / max(expected, 1))
+        # expected visible dots: the printed grid through a homography of the indexed dots
+        # (a homography extrapolates sanely into occluded parts; the cubic model would not)
+        Hm, _ = cv2.findHomography(ab.astype(np.float64), blobs.uv[assigned].astype(np.float64), 0)
+        if Hm is not None:
+            allab = target.indices().astype(np.float64)
+            q = np.column_stack([allab, np.ones(len(allab))]) @ Hm.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pred = q[:, :2] / q[:, 2:3]
+            m = 0.5 * spacing
+            visible = (q[:, 2] > 0) & (pred[:, 0] >= m) & (pred[:, 0] <= W - 1 - m) & (pred[:, 1] >= m) & (pred[:, 1] <= H - 1 - m)
+            det.coverage = min(1.0, det.n_indexed / max(int(visible.sum()), 1))
     else:
         det.coverage = 1.0
     if det.coverage < params.min_coverage:

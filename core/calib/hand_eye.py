@@ -54,6 +54,9 @@ OPENCV_METHODS: dict[str, int] = {
 
 #: A rotation whose |R^T R - I| or |det R - 1| exceeds this is not a rotation.
 ORTHONORMAL_TOL = 1e-6
+#: A result whose score (residuals in units of the expected noise) exceeds this is not to be
+#: trusted: wrong pose convention, degrees/radians, images not matching their poses.
+ACCEPT_SCORE = 10.0
 
 
 # --------------------------------------------------------------------------- data
@@ -168,6 +171,11 @@ class HandEyeResult:
         if self.setup != "eye-to-hand":
             raise AttributeError("T_flange_board exists for eye-to-hand; this is eye-in-hand (see T_base_board)")
         return self.T_Y
+
+    @property
+    def acceptable(self) -> bool:
+        """False when the residuals are far above the noise (see ACCEPT_SCORE): do not save it."""
+        return bool(np.isfinite(self.residuals.score) and self.residuals.score <= ACCEPT_SCORE)
 
     def candidate(self, method: str) -> Candidate | None:
         return next((c for c in self.candidates if c.method == method), None)
@@ -468,44 +476,59 @@ class _Problem:
         return r, jXY, jP
 
     def _assemble(self, X0, Y0, px, py, deltas, with_xy: bool):
+        """Residuals and the dense Jacobian of the whole problem."""
         r, jXY, jP = self.evaluate(X0, Y0, px, py, deltas)
         m2 = len(r)
         n = self.n
-        cols = (12 if with_xy else 0) + (6 * n if self.use_prior else 0)
+        off = 12 if with_xy else 0
+        cols = off + (6 * n if self.use_prior else 0)
         rows = m2 + (6 * n if self.use_prior else 0)
         J = np.zeros((rows, cols))
-        off = 0
         if with_xy:
             J[:m2, :12] = jXY
-            off = 12
         if self.use_prior:
             rowv = np.repeat(self.idx, 2)
-            for c in range(6):
-                J[np.arange(m2), off + 6 * rowv + c] = jP[:, c]
-            J[m2:, off:] = np.diag(np.tile(self.prior_w, n))
+            cidx = off + 6 * rowv[:, None] + np.arange(6)[None, :]
+            J[np.arange(m2)[:, None], cidx] = jP
+            J[m2 + np.arange(6 * n), off + np.arange(6 * n)] = np.tile(self.prior_w, n)
             r = np.concatenate([r, (deltas * self.prior_w).ravel()])
         return r, J
 
-    def solve_deltas(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, float]:
-        """Best pose corrections for fixed X, Y; returns (deltas (N, 6), cost = 0.5 sum r^2)."""
+    def solve_deltas(self, X: np.ndarray, Y: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, float]:
+        """Best pose corrections for fixed X, Y; returns (deltas (N, 6), cost = 0.5 sum r^2).
+
+        The views are independent for fixed X, Y, so this is N separate 6-parameter problems,
+        solved together by a few Gauss-Newton steps on their 6x6 normal equations (used to
+        score the initialisers; the refinement itself is scipy's).
+        """
         z6 = np.zeros(6)
+        d = np.zeros((self.n, 6))
         if not self.use_prior:
-            r, _, _ = self.evaluate(X, Y, z6, z6, np.zeros((self.n, 6)), need_jac=False)
-            return np.zeros((self.n, 6)), 0.5 * float(r @ r)
-        cache: dict = {}
-
-        def fun(q):
-            cache["rJ"] = self._assemble(X, Y, z6, z6, q.reshape(self.n, 6), False)
-            cache["q"] = q.copy()
-            return cache["rJ"][0]
-
-        def jac(q):
-            if "q" not in cache or not np.array_equal(cache["q"], q):
-                fun(q)
-            return cache["rJ"][1]
-
-        res = least_squares(fun, np.zeros(6 * self.n), jac=jac, method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10)
-        return res.x.reshape(self.n, 6), float(res.cost)
+            r, _, _ = self.evaluate(X, Y, z6, z6, d, need_jac=False)
+            return d, 0.5 * float(r @ r)
+        W = np.diag(self.prior_w**2)
+        rowv = np.repeat(self.idx, 2)
+        best_cost, best_d = np.inf, d
+        for _ in range(iterations + 1):
+            r, _, jP = self.evaluate(X, Y, z6, z6, d)
+            rp = (d * self.prior_w).ravel()
+            cost = 0.5 * float(r @ r + rp @ rp)
+            if cost < best_cost:
+                best_cost, best_d = cost, d.copy()
+            elif cost > best_cost:
+                break
+            H = np.zeros((self.n, 6, 6))
+            g = np.zeros((self.n, 6))
+            np.add.at(H, rowv, jP[:, :, None] * jP[:, None, :])
+            np.add.at(g, rowv, jP * r[:, None])
+            H += W
+            g += d * self.prior_w**2
+            try:
+                step = np.linalg.solve(H, -g[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                break
+            d = d + step
+        return best_d, best_cost
 
     def refine(self, X0: np.ndarray, Y0: np.ndarray, max_nfev: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
         """Joint refinement of X, Y (and the pose corrections); returns (X, Y, deltas, OptimizeResult)."""
@@ -531,8 +554,8 @@ class _Problem:
                 fun(p)
             return cache["rJ"][1]
 
-        res = least_squares(fun, np.zeros(12 + nd), jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                            max_nfev=max_nfev)
+        res = least_squares(fun, np.zeros(12 + nd), jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                            gtol=1e-12, max_nfev=max_nfev)
         px, py, d = split(res.x)
         return _perturbed(X0, px), _perturbed(Y0, py), d, res
 
@@ -663,7 +686,7 @@ def calibrate_hand_eye(
     cands.append(refined)
     report(progress, 0.95, "Residuals")
     best = min((c for c in cands if c.ok), key=lambda c: c.residuals.score)
-    if best.residuals.score > 5.0:
+    if best.residuals.score > ACCEPT_SCORE / 2:
         notes.append(
             f"The residuals are {best.residuals.score:.1f}x what the image and robot noise explain "
             f"(pose corrections {best.residuals.pose_rms_mm:.2f} mm / {best.residuals.pose_rms_deg:.3f} deg RMS). "

@@ -161,10 +161,10 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
     elif n >= 3 and max_ang >= MIN_ROTATION_DEG and spread < MIN_AXIS_SPREAD_DEG:
         perp = int(np.argmin(np.abs(principal)))
         others = [k for k in range(3) if abs(principal[k]) < math.cos(math.radians(30))]
-        need = [_axis_phrase(k) for k in (others if others else [perp])]
+        need = [f"about {_axis_phrase(k)} by {TARGET_AXIS_RANGE_DEG:.0f} deg or more" for k in (others if others else [perp])]
         problems.append(
             f"All rotations so far are about one axis ({_nearest_axis_name(principal)}); the sensor position along it "
-            f"cannot be found. Rotate about {' and about '.join(need)} by {TARGET_AXIS_RANGE_DEG:.0f} deg or more."
+            f"cannot be found. Rotate {', and '.join(need)}."
         )
     if not problems:
         for t in move_texts:
@@ -213,8 +213,8 @@ class PoseRequest:
 
 #: The standard sequence: each move adds rotation about a different tool axis.
 _STANDARD_MOVES: tuple[tuple[float, float, float], ...] = (
-    (0, 0, 0), (30, 0, 0), (-30, 0, 0), (0, 30, 0), (0, -30, 0), (0, 0, 60),
-    (0, 0, -60), (22, 22, 30), (-22, 22, -45), (22, -22, 45), (-22, -22, -30), (15, 0, 90),
+    (0, 0, 0), (35, 0, 0), (-35, 0, 0), (0, 35, 0), (0, -35, 0), (0, 0, 90),
+    (0, 0, -90), (25, 25, 90), (-25, 25, -90), (25, -25, 90), (-25, -25, -90), (20, -20, 150),
 )
 
 
@@ -226,7 +226,8 @@ def _request_text(k: int, r: tuple[float, float, float]) -> str:
 
 
 def plan_requests(n: int = 12, seed: int = 7) -> list[PoseRequest]:
-    """``n`` requested moves: the 12 standard ones, then pseudo-random combinations (+-25 deg tilts, +-60 deg turns)."""
+    """``n`` requested moves: the 12 standard ones (tilts up to 35 deg, turns up to 150 deg), then
+    pseudo-random combinations (+-25 deg tilts, +-60 deg turns)."""
     moves = list(_STANDARD_MOVES[: max(0, n)])
     rng = np.random.default_rng(seed)
     while len(moves) < n:

@@ -45,7 +45,7 @@ class PoseStream(Protocol):
 
 def format_pose_reply(T_base_flange: np.ndarray, fmt: str) -> str:
     """The controller's answer line (without newline) for a flange pose."""
-    return "POSE," + format_pose(T_base_flange, fmt, decimals=4)
+    return "POSE," + format_pose(T_base_flange, fmt, decimals=6)
 
 
 def parse_pose_reply(line: str, fmt: str, where: str = "controller") -> np.ndarray:

@@ -62,7 +62,7 @@ MAX_GAP_STEPS = 3.0
 #: Fraction of a plane step a point may lie beyond the first/last plane (extrapolation).
 EXTRAPOLATE_STEPS = 0.5
 #: Planes evaluated exactly around the coarse minimum in the "window" plane search.
-_WINDOW = 6
+_WINDOW = 4
 _off = np.arange(-1, 3)
 _D_B, _D_A = (m.ravel() for m in np.meshgrid(_off, _off, indexing="ij"))  # 16 candidate cells
 
@@ -185,6 +185,9 @@ class PresetStereoCalibration:
         NB, NA = self.grid_shape
         bb, aa = np.meshgrid(np.arange(NB) + self.b_min, np.arange(NA) + self.a_min, indexing="ij")
         self._ab_world = np.stack([aa * self.pitch_mm, bb * self.pitch_mm], axis=-1).astype(float)  # (NB, NA, 2)
+        self._flat_ab = (self._ab_world[..., 0].ravel().copy(), self._ab_world[..., 1].ravel().copy())
+        self._flat_grid = {side: (np.ascontiguousarray(self.grid(side)[..., 0]).ravel(),
+                                  np.ascontiguousarray(self.grid(side)[..., 1]).ravel()) for side in SIDES}
         self._H: dict[str, np.ndarray] = {}
         self._diag: dict[str, np.ndarray] = {}
         self._ok: dict[str, np.ndarray] = {}
@@ -236,18 +239,22 @@ class PresetStereoCalibration:
         ib = np.floor(np.where(good, fb, -10)).astype(int)[:, None] + _D_B[None, :]
         inr = (ia >= 0) & (ia < NA) & (ib >= 0) & (ib < NB)
         iac, ibc = np.clip(ia, 0, NA - 1), np.clip(ib, 0, NB - 1)
-        cand = self.grid(side)[p[:, None], ibc, iac]  # (N, 16, 2) candidate dots
-        d2 = ((cand - uv[:, None, :]) ** 2).sum(-1)
-        d2 = np.where(inr & np.isfinite(d2), d2, np.inf)
+        cell = ibc * NA + iac  # (N, 16) cell number within a plane
+        flat_g = self._flat_grid[side]
+        cu = flat_g[0].take(p[:, None] * (NB * NA) + cell)  # candidate dots (N, 16)
+        cv_ = flat_g[1].take(p[:, None] * (NB * NA) + cell)
+        du, dv = cu - uv[:, :1], cv_ - uv[:, 1:]
+        d2 = du * du + dv * dv
+        d2[~inr | np.isnan(d2)] = np.inf
         k4 = np.argpartition(d2, 3, axis=1)[:, :4]  # the 4 nearest calibrated dots
         d2k = np.take_along_axis(d2, k4, 1)
         s = np.where(self._ok[side][p], self._diag[side][p], 1.0)
         covered = good & np.all(d2k <= (COVER_DIAGONALS * s[:, None]) ** 2, axis=1)
-        rows = np.arange(N)[:, None]
-        pix = cand[rows, k4]  # (N, 4, 2)
-        wld = self._ab_world[ibc[rows, k4], iac[rows, k4]]  # (N, 4, 2)
+        ck = np.take_along_axis(cell, k4, 1)
+        pix = np.stack([np.take_along_axis(du, k4, 1), np.take_along_axis(dv, k4, 1)], axis=-1)  # (N, 4, 2) offsets
+        wld = np.stack([self._flat_ab[0].take(ck), self._flat_ab[1].take(ck)], axis=-1)  # (N, 4, 2)
         with np.errstate(invalid="ignore"):
-            xz, det_ok = _affine_at_origin((pix - uv[:, None, :]) / s[:, None, None], wld)
+            xz, det_ok = _affine_at_origin(pix / s[:, None, None], wld)
         ok = covered & det_ok
         out[ok] = xz[ok]
         return out
@@ -294,7 +301,7 @@ class PresetStereoCalibration:
             exclude_planes: plane indices left out (leave-one-plane-out validation).
             search: "all" evaluates Eq. 1 and Eq. 2 on every plane, as the paper describes;
                 "window" (default, ~8x faster) first locates the D_p minimum with each plane's
-                homography and then evaluates Eq. 1-2 exactly on the 6 planes around it. Both
+                homography and then evaluates Eq. 1-2 exactly on the 4 planes around it. Both
                 give the same bracketing planes wherever the homography is within a plane step
                 of the dot mapping (the tests compare them).
         """
@@ -321,18 +328,21 @@ class PresetStereoCalibration:
         return self.triangulate_ex(uv_left, uv_right).xyz
 
     def _candidate_planes(self, uv_l, uv_r, use, search) -> np.ndarray:
-        """(N, W) ascending plane indices to evaluate exactly for each pair."""
-        N, P = len(uv_l), self.n_planes
-        if search == "all" or P <= _WINDOW:
-            return np.broadcast_to(np.arange(P)[None, :], (N, P))
-        d = self.approx_map_to_planes(uv_l, "left") - self.approx_map_to_planes(uv_r, "right")
+        """(N, W) ascending indices of the planes to evaluate exactly for each pair.
+
+        Only planes in ``use`` are candidates; "window" keeps the ``_WINDOW`` used planes
+        around the coarse (homography) minimum of D_p1 + D_p2.
+        """
+        N = len(uv_l)
+        U = np.flatnonzero(use)
+        if search == "all" or len(U) <= _WINDOW:
+            return np.broadcast_to(U[None, :], (N, len(U)))
+        d = self.approx_map_to_planes(uv_l, "left")[:, U] - self.approx_map_to_planes(uv_r, "right")[:, U]
         D = np.sqrt((d**2).sum(-1))
-        D[:, ~use] = np.nan
         D = np.where(np.isfinite(D), D, np.inf)
-        S = D[:, :-1] + D[:, 1:]
-        p1 = np.argmin(S, axis=1)
-        start = np.clip(p1 - (_WINDOW // 2 - 1), 0, P - _WINDOW)
-        return start[:, None] + np.arange(_WINDOW)[None, :]
+        k = np.argmin(D[:, :-1] + D[:, 1:], axis=1)
+        start = np.clip(k - (_WINDOW // 2 - 1), 0, len(U) - _WINDOW)
+        return U[start[:, None] + np.arange(_WINDOW)[None, :]]
 
     def _triangulate_chunk(self, uv_l, uv_r, interpolation, use, search) -> Triangulation:
         N, P = len(uv_l), self.n_planes

@@ -14,8 +14,10 @@ Per profile (one laser stripe, points ordered along x):
 3. **Intensity model** (Eq. 6): L = k cos(theta) phi(z). theta is the angle between the surface
    normal and the direction to the laser; phi(z) is the sensor-geometry factor (default: the
    fan sheet's irradiance, r_laser(0) / r_laser(z), see ``phi_laser_distance``; the paper's Eq. 5
-   form is ``phi_paper_eq5``). k comes from the measured points around C and B
-   (``k_source="features"``, the paper's choice) or from all measured points (``"all"``).
+   form is ``phi_paper_eq5``). k is the median of L / (cos(theta) phi(z)) over the measured
+   points: around C and B (``k_source="features"``, the paper's choice), or over all of them
+   (``"all"``, the default: specular glints near C bias the paper's choice; ``bench repair``
+   reports both).
 4. **Step-by-step solution** for each lost point (paper's steps 1-4): the initial z is the
    model's; from the measured intensity, cos(theta) = L / (k phi(z)) gives the surface slope
    (the root on the model's side of the normal); it is fused with the model slope by their
@@ -42,6 +44,7 @@ sheet), mm; intensity in any linear unit (only ratios matter).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -91,7 +94,7 @@ class RepairParams:
     plate_tol_mm: float = 0.12        #: a point within this of a plate line is on the plate
     toe_band_mm: float = 0.25         #: lost points this close to A or B are not repaired
     arc_exclude_mm: float = 0.5       #: bead points this close to A/B are left out of the arc fit
-    k_source: str = "features"        #: "features" (C and B, paper) or "all"
+    k_source: str = "all"             #: "all" measured points (default) or "features" (C and B, the paper's)
     k_window_mm: float = 0.4          #: neighbourhood of C and B used for k
     intensity_sigma: float = 0.04     #: relative uncertainty of a measured intensity
     model_slope_sigma: float = 0.25   #: uncertainty of the model's slope
@@ -99,7 +102,8 @@ class RepairParams:
     max_gap_mm: float = 8.0
     max_misclosure_mm: float = 0.6
     max_model_dev_mm: float = 0.8
-    max_open_gap_mm: float = 3.0      #: a segment touching the profile end may be this long
+    max_open_gap_mm: float = 5.0      #: a run solved from one measured edge may be this long
+    widen_toe_zone: bool = False      #: the toe zone reaches the measured plate when the toe is in a gap
 
 
 @dataclass
@@ -119,6 +123,17 @@ class LapWeldModel:
     c: tuple[float, float]
     arc: tuple[float, float, float]  #: (x centre, z centre, radius)
     k: float = float("nan")
+    xa_meas: float = float("nan")    #: last measured point on the plate at A's side
+    xb_meas: float = float("nan")    #: last measured point on the plate at B's side
+
+    def toe_zone(self, x: np.ndarray, band_mm: float, widen: bool = True) -> np.ndarray:
+        """Points near A or B: within ``band_mm`` of the model point, and all the way to the measured
+        plate when the two disagree (the toe lies in a gap, its position is uncertain)."""
+        zone = np.zeros(np.shape(x), bool)
+        for xm, xs in ((self.xa, self.xa_meas), (self.xb, self.xb_meas)):
+            lo, hi = (min(xm, xs), max(xm, xs)) if (widen and np.isfinite(xs)) else (xm, xm)
+            zone |= (x > lo - band_mm) & (x < hi + band_mm)
+        return zone
 
     @property
     def x_left_end(self) -> float:
@@ -196,16 +211,21 @@ def _line_fit(x: np.ndarray, z: np.ndarray) -> tuple[float, float] | None:
     """Robust straight line z = a + b x (least squares, one pass of outlier rejection)."""
     if x.size < 3:
         return None
+    a = b = 0.0
     for _ in range(2):
-        A = np.column_stack([np.ones_like(x), x])
-        (a, b), *_ = np.linalg.lstsq(A, z, rcond=None)
+        xm, zm = x.mean(), z.mean()
+        dx = x - xm
+        sxx = float(dx @ dx)
+        b = float(dx @ (z - zm)) / sxx if sxx > 0 else 0.0
+        a = float(zm - b * xm)
         res = z - (a + b * x)
-        mad = np.median(np.abs(res)) * 1.4826 + 1e-6
+        mad = float(np.median(np.abs(res))) * 1.4826 + 1e-6
         keep = np.abs(res) < 4 * mad
-        if keep.all() or keep.sum() < 3:
+        nk = int(np.count_nonzero(keep))
+        if nk == x.size or nk < 3:
             break
         x, z = x[keep], z[keep]
-    return float(a), float(b)
+    return a, b
 
 
 def _circle_fit(x: np.ndarray, z: np.ndarray) -> tuple[float, float, float] | None:
@@ -268,8 +288,19 @@ def fit_lap_weld_model(x: np.ndarray, z: np.ndarray, params: RepairParams = Repa
     xl = hit_l[0] if hit_l is not None and hit_l[0] < arc[0] else x_left_end
     xr = hit_r[1] if hit_r is not None and hit_r[1] > arc[0] else x_right_end
     xa, xb = (xl, xr) if upper_left else (xr, xl)
+    xam, xbm = (x_left_end, x_right_end) if upper_left else (x_right_end, x_left_end)
     c = (arc[0], arc[1] + arc[2])
-    return LapWeldModel(left=left, right=right, upper_side=upper_side, xa=xa, xb=xb, c=c, arc=arc)
+    return LapWeldModel(left=left, right=right, upper_side=upper_side, xa=xa, xb=xb, c=c, arc=arc,
+                        xa_meas=xam, xb_meas=xbm)
+
+
+def _fits(model: LapWeldModel, x: np.ndarray, z: np.ndarray, params: RepairParams) -> bool:
+    """True when ``model`` describes the measured points of this profile (median residual within plate_tol)."""
+    ok = np.isfinite(z)
+    if np.count_nonzero(ok) < 10:
+        return False
+    zm, _ = model.z_and_slope(x[ok])
+    return bool(np.median(np.abs(z[ok] - zm)) < params.plate_tol_mm)
 
 
 def _cos_incidence(x: np.ndarray, z: np.ndarray, s: np.ndarray, geo: RepairGeometry) -> np.ndarray:
@@ -358,6 +389,7 @@ def repair_profile(
     geometry: RepairGeometry = RepairGeometry(),
     params: RepairParams = RepairParams(),
     phi: PhiFn = phi_laser_distance,
+    model: LapWeldModel | None = None,
 ) -> ProfileRepair:
     """Repair the lost points of one profile by the intensity model (paper 001).
 
@@ -367,6 +399,8 @@ def repair_profile(
         intensity: (N,) stripe intensity per unit length (also at lost points).
         lost: (N,) bool, default ``~isfinite(z_mm)``; lost points' z is ignored.
         usable: (N,) bool, intensity usable (False for saturated / unmeasured), default finite & > 0.
+        model: a cross-section model to use when this profile's own fit fails (``repair_scan``
+            passes a neighbouring profile's; it is used only if it fits this profile's measured points).
     """
     x = np.asarray(x_mm, np.float64)
     z = np.asarray(z_mm, np.float64).copy()
@@ -381,7 +415,10 @@ def repair_profile(
     reason = np.where(lost, WHY_NO_MODEL, WHY_NONE).astype(np.int8)
     if not lost.any():
         return ProfileRepair(z, status, None, "nothing lost", reason)
-    model = fit_lap_weld_model(x, z, params)
+    own = fit_lap_weld_model(x, z, params)
+    if own is None and model is not None and _fits(model, x, z, params):
+        own = dataclasses.replace(model)
+    model = own
     if model is None:
         return ProfileRepair(z, status, None, "cross-section model could not be fitted (too few measured bead or plate points)",
                              reason)
@@ -392,7 +429,8 @@ def repair_profile(
     Ls = _moving_mean(L, usable & lost, params.smooth_px)
     segs = lost_segments(lost)
     n = x.size
-    near_toe = (np.abs(x - model.xa) < params.toe_band_mm) | (np.abs(x - model.xb) < params.toe_band_mm)
+    near_toe = model.toe_zone(x, params.toe_band_mm, params.widen_toe_zone)
+    on_plate = (x < model.x_left_end - params.toe_band_mm) | (x > model.x_right_end + params.toe_band_mm)
     out = z.copy()
     # the slope of every lost point at once (the model z serves as the initial z: step 1)
     idx = np.flatnonzero(lost)
@@ -405,59 +443,73 @@ def repair_profile(
     smi = np.nan_to_num(sm[idx])
     w_m = 1.0 / (params.model_slope_sigma * (1 + smi * smi)) ** 2
     s_fused = np.full(n, np.nan)
-    var_s = np.full(n, np.nan)
     s_fused[idx] = (np.nan_to_num(s_int) * w_i + smi * w_m) / (w_i + w_m)
-    var_s[idx] = 1.0 / (w_i + w_m)
     for a, b in segs:
-        length = x[min(b, n - 1)] - x[max(a - 1, 0)]
-        has_l, has_r = a > 0, b < n
         seg = slice(a, b)
-        if not (has_l or has_r) or length > params.max_gap_mm:
+        length = x[min(b, n - 1)] - x[max(a - 1, 0)]
+        if (a == 0 and b == n) or length > params.max_gap_mm:
             reason[seg] = WHY_GAP
             continue
-        if not (has_l and has_r) and length > params.max_open_gap_mm:
-            reason[seg] = WHY_OPEN_GAP
+        # the toe zones split a segment: each part is solved from the measured edge it touches
+        blocked = near_toe[seg]
+        if not blocked.any():
+            _solve_run(x, z, a, b, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
             continue
-        s_seg = s_fused[seg]
-        if not np.isfinite(s_seg).all():
-            reason[seg] = WHY_NO_MODEL
-            continue
-        v_seg = var_s[seg]
-        if has_l:
-            s_prev = _edge_slope(x, z, a - 1, +1, sm)
-            if has_r:
-                # both edges measured: integrate the slope steps from the left edge and spread the
-                # misclosure at the right edge over the steps by their variances (least squares)
-                s_next = _edge_slope(x, z, b, -1, sm)
-                sl = np.concatenate(([s_prev], s_seg, [s_next]))
-                vl = np.concatenate(([1e-4], v_seg, [1e-4]))
-                steps = np.diff(x[a - 1:b + 1])
-                dz = 0.5 * (sl[1:] + sl[:-1]) * steps
-                vz = 0.25 * (vl[1:] + vl[:-1]) * steps * steps
-                mis = z[a - 1] + dz.sum() - z[b]
-                if abs(mis) > params.max_misclosure_mm:
-                    reason[seg] = WHY_MISCLOSURE
-                    continue
-                dz = dz - mis * vz / vz.sum()
-                zs = z[a - 1] + np.cumsum(dz)[:-1]
-            else:
-                steps = np.diff(x[a - 1:b])
-                sl = np.concatenate(([s_prev], s_seg))
-                dz = 0.5 * (sl[1:] + sl[:-1]) * steps
-                zs = z[a - 1] + np.cumsum(dz)
-        else:
-            s_next = _edge_slope(x, z, b, -1, sm)
-            steps = np.diff(x[a:b + 1])
-            sr = np.concatenate((s_seg, [s_next]))
-            dz = 0.5 * (sr[1:] + sr[:-1]) * steps
-            zs = z[b] - np.cumsum(dz[::-1])[::-1]
-        dev_ok = np.isfinite(zm[seg]) & (np.abs(zs - zm[seg]) <= params.max_model_dev_mm)
-        ok = usable[seg] & ~near_toe[seg] & dev_ok
-        out[seg] = np.where(ok, zs, np.nan)
-        status[seg] = np.where(ok, REPAIRED, LOST)
-        reason[seg] = np.where(ok, WHY_NONE, np.where(~usable[seg], WHY_INTENSITY,
-                                                       np.where(near_toe[seg], WHY_TOE, WHY_MODEL_DEV)))
+        reason[seg] = np.where(blocked, WHY_TOE, reason[seg])
+        for ra, rb in lost_segments(~blocked):
+            ra, rb = ra + a, rb + a
+            _solve_run(x, z, ra, rb, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
     return ProfileRepair(out, status, model, "", reason)
+
+
+def _solve_run(x: np.ndarray, z: np.ndarray, ra: int, rb: int, a: int, b: int, s_fused: np.ndarray, sm: np.ndarray,
+               zm: np.ndarray, usable: np.ndarray, params: RepairParams, out: np.ndarray, status: np.ndarray,
+               reason: np.ndarray, on_plate: np.ndarray) -> None:
+    """Integrate the fused slopes over the lost run [ra, rb) of the segment [a, b) from its measured edge(s)."""
+    n = x.size
+    run = slice(ra, rb)
+    has_l = ra == a and a > 0
+    has_r = rb == b and b < n
+    if not (has_l or has_r):
+        reason[run] = WHY_TOE           # between toe zones, no measured edge to start from
+        return
+    s_run = s_fused[run]
+    if not np.isfinite(s_run).all():
+        reason[run] = WHY_NO_MODEL
+        return
+    if has_l and has_r:
+        # both edges measured: integrate from the left edge, spread the misclosure at the right
+        # edge linearly (the same as marching from both edges and blending)
+        s_prev = _edge_slope(x, z, ra - 1, +1, sm)
+        s_next = _edge_slope(x, z, rb, -1, sm)
+        sl = np.concatenate(([s_prev], s_run, [s_next]))
+        dz = 0.5 * (sl[1:] + sl[:-1]) * np.diff(x[ra - 1:rb + 1])
+        zc = z[ra - 1] + np.cumsum(dz)
+        mis = zc[-1] - z[rb]
+        if abs(mis) > params.max_misclosure_mm:
+            reason[run] = WHY_MISCLOSURE
+            return
+        zs = zc[:-1] - mis * (x[run] - x[ra - 1]) / (x[rb] - x[ra - 1])
+    else:
+        # a run solved from one edge drifts with its length; on a plate (a straight line fitted to
+        # many points) it does not, so only the part of the run off the plates counts
+        off_plate = np.count_nonzero(~on_plate[run]) * (x[-1] - x[0]) / max(n - 1, 1)
+        if off_plate > params.max_open_gap_mm:
+            reason[run] = WHY_OPEN_GAP
+            return
+        if has_l:
+            s_prev = _edge_slope(x, z, ra - 1, +1, sm)
+            sl = np.concatenate(([s_prev], s_run))
+            zs = z[ra - 1] + np.cumsum(0.5 * (sl[1:] + sl[:-1]) * np.diff(x[ra - 1:rb]))
+        else:
+            s_next = _edge_slope(x, z, rb, -1, sm)
+            sr = np.concatenate((s_run, [s_next]))
+            zs = z[rb] - np.cumsum((0.5 * (sr[1:] + sr[:-1]) * np.diff(x[ra:rb + 1]))[::-1])[::-1]
+    dev_ok = np.isfinite(zm[run]) & (np.abs(zs - zm[run]) <= params.max_model_dev_mm)
+    ok = usable[run] & dev_ok
+    out[run] = np.where(ok, zs, np.nan)
+    status[run] = np.where(ok, REPAIRED, LOST)
+    reason[run] = np.where(ok, WHY_NONE, np.where(~usable[run], WHY_INTENSITY, WHY_MODEL_DEV))
 
 
 def _edge_slope(x: np.ndarray, z: np.ndarray, i: int, direction: int, sm: np.ndarray) -> float:
@@ -515,8 +567,14 @@ class ScanRepair:
 def repair_scan(x_mm: np.ndarray, z_mm: np.ndarray, intensity: np.ndarray | None = None,
                 usable: np.ndarray | None = None, method: str = "model",
                 geometry: RepairGeometry = RepairGeometry(), params: RepairParams = RepairParams(),
-                phi: PhiFn = phi_laser_distance, element_px: int = 7, progress=None) -> ScanRepair:
-    """Repair every profile (row) of ``z_mm`` (P, N) sampled at ``x_mm`` (N,) with ``method`` "model" or "mmo"."""
+                phi: PhiFn = phi_laser_distance, element_px: int = 7, borrow_profiles: int = 20,
+                progress=None) -> ScanRepair:
+    """Repair every profile (row) of ``z_mm`` (P, N) sampled at ``x_mm`` (N,) with ``method`` "model" or "mmo".
+
+    Model repair: a profile whose own cross-section model cannot be fitted (too much of it lost)
+    may use the model of the last profile, at most ``borrow_profiles`` rows back, whose own fit
+    succeeded, if that model fits its measured points (the weld changes slowly along its length).
+    """
     from core.progress import report
 
     Z = np.atleast_2d(np.asarray(z_mm, np.float64))
@@ -525,15 +583,20 @@ def repair_scan(x_mm: np.ndarray, z_mm: np.ndarray, intensity: np.ndarray | None
     outs = np.empty(Z.shape, np.int8)
     outr = np.empty(Z.shape, np.int8)
     models = []
+    last_model, last_p = None, -10**9
     for p in range(P):
         if progress is not None and p % 50 == 0:
             report(progress, p / P, f"repairing profile {p + 1} of {P}")
         if method == "model":
             if intensity is None:
                 raise ValueError("the model repair needs the stripe intensity")
+            borrow = last_model if p - last_p <= borrow_profiles else None
             r = repair_profile(x_mm, Z[p], np.atleast_2d(intensity)[p],
                                usable=None if usable is None else np.atleast_2d(usable)[p],
-                               geometry=geometry, params=params, phi=phi)
+                               geometry=geometry, params=params, phi=phi, model=borrow)
+            if r.model is not None and r.model is not borrow and not r.message.startswith("nothing"):
+                if fit_lap_weld_model(x_mm, Z[p], params) is not None:
+                    last_model, last_p = r.model, p
         elif method == "mmo":
             r = repair_profile_mmo(x_mm, Z[p], element_px=element_px)
         else:

@@ -43,6 +43,7 @@ the grey image. Image coordinates: (u, v) = (column, row), origin at the top-lef
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from math import erf, sqrt
 
 import cv2
@@ -65,9 +66,11 @@ class StripeParams:
     """Detector settings (pixel quantities in px, thresholds in 8-bit DN).
 
     Attributes:
-        sigma_px: scale of the Gaussian derivative kernels. Any value works for Gaussian stripes;
-            larger values average more speckle along the line.
-        max_width_px: largest stripe sigma expected (sets the band and the width search).
+        sigma_px: scale of the Gaussian derivative kernels; None (default) picks it per image
+            from the measured stripe width w as clip(w + 0.5, 2, 3) px in 0.25 px steps (close
+            to the matched filter, which averages the most speckle without curvature bias).
+        max_width_px: largest stripe sigma expected (sets the band and the width search);
+            wider ridges (background texture, glare) are rejected.
         min_contrast_dn: smoothed ridge contrast below which a column has no stripe.
         weak_contrast_dn: contrast below which a point is flagged weak.
         doubled_ratio: a second line with at least this fraction of the first one's coarse
@@ -81,7 +84,7 @@ class StripeParams:
             the column direction (a line steeper than ~78 deg is not a per-column profile).
     """
 
-    sigma_px: float = 2.0
+    sigma_px: float | None = None
     max_width_px: float = 4.0
     min_contrast_dn: float = 8.0
     weak_contrast_dn: float = 20.0
@@ -98,7 +101,7 @@ class StripeParams:
             raise InputError(f"Unknown stripe orientation '{self.orientation}'; use one of {', '.join(ORIENTATIONS)}.")
         if self.channel not in CHANNELS:
             raise InputError(f"Unknown colour channel '{self.channel}'; use one of {', '.join(CHANNELS)}.")
-        if not 0.7 <= self.sigma_px <= 10:
+        if self.sigma_px is not None and not 0.7 <= self.sigma_px <= 10:
             raise InputError(f"sigma_px {self.sigma_px} is out of range (0.7 .. 10 px).")
         if self.coarse_step < 1:
             raise InputError("coarse_step must be >= 1.")
@@ -170,6 +173,7 @@ def _phi(x: np.ndarray) -> np.ndarray:
     return np.exp(-0.5 * x * x) / sqrt(2 * np.pi)
 
 
+@lru_cache(maxsize=64)
 def gaussian_kernels(sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrated-pixel Gaussian correlation kernels (h0, h1, h2) of scale ``sigma`` px.
 
@@ -259,55 +263,66 @@ class _Coarse:
     second_contrast: np.ndarray
 
 
-def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None, scale: float) -> _Coarse:
+def _coarse_step(params: StripeParams, H: int) -> int:
+    return max(1, min(int(params.coarse_step), max(1, H // 8)))
+
+
+def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> _Coarse:
     """Per-column band search on a row-decimated image (see the module docstring)."""
     H, W = img.shape
-    f = max(1, min(int(params.coarse_step), max(1, H // 8)))
+    f = _coarse_step(params, H)
     Hd = H // f
-    if f > 1:
-        D = cv2.resize(img[: Hd * f], (W, Hd), interpolation=cv2.INTER_AREA).astype(np.int16)
-    else:
-        D = img.astype(np.int16)
-    S = float(np.hypot(params.sigma_px, params.max_width_px))
+    D = img[0: Hd * f: f].astype(np.int32 if img.dtype == np.uint16 else np.int16)
+    for k in range(1, f):
+        D += img[k: Hd * f: f]
     q = max(1, int(np.ceil((2.5 * params.max_width_px + 1.0) / f)))
     if 2 * q + 1 >= Hd:
         q = max(1, (Hd - 1) // 3)
     R = np.zeros_like(D)
-    side = np.maximum(D[: Hd - 2 * q], D[2 * q:])
-    R[q: Hd - q] = D[q: Hd - q] - side
+    np.subtract(D[q: Hd - q], np.maximum(D[: Hd - 2 * q], D[2 * q:]), out=R[q: Hd - q])
     if mask is not None:
-        md = cv2.resize(mask.astype(np.uint8)[: Hd * f], (W, Hd), interpolation=cv2.INTER_AREA) if f > 1 else mask.astype(np.uint8)
-        R[md == 0] = 0
-    Rt = cv2.transpose(R)  # (W, Hd): one row per image column, contiguous
+        md = mask[0: Hd * f: f]
+        for k in range(1, f):
+            md = md | mask[k: Hd * f: f]
+        R[~md] = 0
+    Rt = cv2.transpose(R) if R.dtype != np.int32 else np.ascontiguousarray(R.T)  # (W, Hd)
     p1 = np.argmax(Rt, axis=1)
     cols = np.arange(W)
-    c1 = Rt[cols, p1].astype(np.float32)
+    c1 = Rt[cols, p1].astype(np.float32) / f
     # second line: suppress the first band (the stripe's own width plus a margin), take the next max
+    S = float(np.hypot(params.sigma_px or SIGMA_FIRST_PX, params.max_width_px))
     sup = int(np.ceil((3.0 * S + 2.0) / f)) + 1
-    rr = np.arange(Hd)[None, :]
-    R2 = np.where(np.abs(rr - p1[:, None]) <= sup, np.int16(0), Rt)
+    R2 = Rt.copy()
+    R2[cols[:, None], np.clip(p1[:, None] + np.arange(-sup, sup + 1)[None, :], 0, Hd - 1)] = 0
     p2 = np.argmax(R2, axis=1)
-    c2 = R2[cols, p2].astype(np.float32)
+    c2 = R2[cols, p2].astype(np.float32) / f
     centre = (p1 * f + (f - 1) // 2).astype(np.int64)
     second = np.where(c2 > 0, p2 * f + (f - 1) // 2, -1).astype(np.int64)
     return _Coarse(centre, c1, second, c2)
 
 
 # =========================================================================== fine
-def _column_strip(img: np.ndarray, centre: np.ndarray, cols: np.ndarray, half: int, K: int,
-                  kernels: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Raw rows centre-half..centre+half of each column, and their y-filtered derivatives.
+class _Columns:
+    """The image transposed (one row per image column, contiguous) and padded along the rows,
+    so that any window of image rows of every column is one contiguous slice."""
 
-    Returns (raw (2h+1, n) float32, Y0, Y1, Y2) where Yn are the n-th derivative along the column
-    of the Gaussian-smoothed column signal (1-D, exact per column).
-    """
-    H, W = img.shape
-    off = np.arange(-half - K, half + K + 1)
-    rows = np.clip(centre[None, :] + off[:, None], 0, H - 1)
-    raw = img[rows, cols[None, :]].astype(np.float32)
-    one = np.ones(1, np.float32)
-    Y = [cv2.sepFilter2D(raw, cv2.CV_32F, one, k, borderType=cv2.BORDER_REPLICATE)[K: raw.shape[0] - K] for k in kernels]
-    return raw[K: raw.shape[0] - K], Y[0], Y[1], Y[2]
+    def __init__(self, img: np.ndarray, pad: int) -> None:
+        self.H, self.W = img.shape
+        self.pad = pad
+        self.T = cv2.copyMakeBorder(cv2.transpose(img), 0, 0, pad, pad, cv2.BORDER_REPLICATE)
+
+    def windows(self, cols: np.ndarray, row0: np.ndarray, length: int) -> np.ndarray:
+        """(len(cols), length) raw values of image rows row0 .. row0+length-1 in each column."""
+        V = np.lib.stride_tricks.sliding_window_view(self.T, length, axis=1)
+        start = np.clip(row0 + self.pad, 0, V.shape[1] - 1)
+        return V[cols, start]
+
+    def patches(self, cols: np.ndarray, row0: np.ndarray, length: int, K: int) -> np.ndarray:
+        """(n, 2K+1, length): rows row0.. of the columns cols-K .. cols+K (clipped at the sides)."""
+        V = np.lib.stride_tricks.sliding_window_view(self.T, length, axis=1)
+        jj = np.clip(cols[:, None] + np.arange(-K, K + 1)[None, :], 0, self.W - 1)
+        start = np.clip(row0 + self.pad, 0, V.shape[1] - 1)
+        return V[jj, start[:, None]]
 
 
 def _parabola_peak(y_m: np.ndarray, y_0: np.ndarray, y_p: np.ndarray) -> np.ndarray:
@@ -318,52 +333,43 @@ def _parabola_peak(y_m: np.ndarray, y_0: np.ndarray, y_p: np.ndarray) -> np.ndar
 
 
 def _width_sigma(Y1: np.ndarray, idx_c: np.ndarray, L: int) -> np.ndarray:
-    """Half the distance between the first-derivative extrema around row idx_c (column signal), px."""
-    n_rows, n = Y1.shape
-    cols = np.arange(n)
+    """Half the distance between the first-derivative extrema around idx_c, px. Y1: (n, len)."""
+    n, n_rows = Y1.shape
+    idx = np.arange(n)
     off = np.arange(-L, L + 1)
-    rows = np.clip(idx_c[None, :] + off[:, None], 1, n_rows - 2)
-    vals = Y1[rows, cols[None, :]]
-    above = off[:, None] <= 0
-    vmax = np.where(above, vals, -np.inf)
-    vmin = np.where(~above | (off[:, None] == 0), vals, np.inf)
-    ia = np.argmax(vmax, axis=0)
-    ib = np.argmin(vmin, axis=0)
-    ra, rb = rows[ia, cols], rows[ib, cols]
-    da = _parabola_peak(Y1[ra - 1, cols], Y1[ra, cols], Y1[ra + 1, cols])
-    db = _parabola_peak(-Y1[rb - 1, cols], -Y1[rb, cols], -Y1[rb + 1, cols])
+    rows = np.clip(idx_c[:, None] + off[None, :], 1, n_rows - 2)
+    vals = Y1[idx[:, None], rows]
+    above = off[None, :] <= 0
+    ia = np.argmax(np.where(above, vals, -np.inf), axis=1)
+    ib = np.argmin(np.where(off[None, :] >= 0, vals, np.inf), axis=1)
+    ra, rb = rows[idx, ia], rows[idx, ib]
+    da = _parabola_peak(Y1[idx, ra - 1], Y1[idx, ra], Y1[idx, ra + 1])
+    db = _parabola_peak(-Y1[idx, rb - 1], -Y1[idx, rb], -Y1[idx, rb + 1])
     return 0.5 * ((rb + db) - (ra + da))
 
 
-def _hessian_at(img: np.ndarray, rows0: np.ndarray, cols: np.ndarray, n_out: int, K: int,
+def _hessian_at(colsT: _Columns, rows0: np.ndarray, cols: np.ndarray, n_out: int, K: int,
                 kernels: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
     """Gaussian derivatives at pixels (rows0 + m, cols), m = 0..n_out-1, for each column entry.
 
-    A patch of (n_out + 2K) x (2K + 1) pixels is gathered per column; the y-filters are one
-    matrix product, the x-filters a dot product with the centre column's kernels.
-    Returns (rx, ry, rxx, rxy, ryy), each (n_out, n) float32.
+    A patch of (2K + 1) columns x (n_out + 2K) rows is gathered per column; it is filtered
+    across the columns first (three dot products with the centre's kernels), then along the
+    column at the n_out output rows only. Plain einsum (no BLAS threads: predictable latency on
+    a loaded machine). Returns (rx, ry, rxx, rxy, ryy), each (n_out, n) float32
+    (x = u = column, y = v = row).
     """
-    H, W = img.shape
     h0, h1, h2 = kernels
     n_rows = n_out + 2 * K
-    dr = np.arange(n_rows)[:, None, None]
-    dc = np.arange(-K, K + 1)[None, None, :]
-    r = np.clip(rows0[None, :, None] - K + dr, 0, H - 1)
-    c = np.clip(cols[None, :, None] + dc, 0, W - 1)
-    flat = (r * W + c).reshape(n_rows, -1)
-    P = np.take(img.reshape(-1), flat).astype(np.float32)  # (n_rows, n * (2K+1))
-    M = np.zeros((3 * n_out, n_rows), np.float32)
-    for m in range(n_out):
-        M[m, m: m + 2 * K + 1] = h0
-        M[n_out + m, m: m + 2 * K + 1] = h1
-        M[2 * n_out + m, m: m + 2 * K + 1] = h2
-    A = (M @ P).reshape(3, n_out, -1, 2 * K + 1)  # y-filtered, (order, m, n, 2K+1)
-    A0, A1, A2 = A[0], A[1], A[2]
-    rx = A0 @ h1
-    ry = A1 @ h0
-    rxx = A0 @ h2
-    rxy = A1 @ h1
-    ryy = A2 @ h0
+    P = colsT.patches(cols, rows0 - K, n_rows, K).astype(np.float32)  # (n, 2K+1, n_rows)
+    X0 = np.einsum("nkr,k->nr", P, h0)  # smoothed across
+    X1 = np.einsum("nkr,k->nr", P, h1)  # d/du
+    X2 = np.einsum("nkr,k->nr", P, h2)  # d2/du2
+    win = lambda X: np.lib.stride_tricks.sliding_window_view(X, 2 * K + 1, axis=1)  # noqa: E731  (n, n_out, 2K+1)
+    rx = np.einsum("nmi,i->mn", win(X1), h0)
+    ry = np.einsum("nmi,i->mn", win(X0), h1)
+    rxx = np.einsum("nmi,i->mn", win(X2), h0)
+    rxy = np.einsum("nmi,i->mn", win(X1), h1)
+    ryy = np.einsum("nmi,i->mn", win(X0), h2)
     return rx, ry, rxx, rxy, ryy
 
 
@@ -384,8 +390,8 @@ def _steger(rx, ry, rxx, rxy, ryy):
     nn = np.where(degenerate, 1.0, nn)
     nx = np.where(degenerate, 0.0, nx / nn)
     ny = np.where(degenerate, 1.0, ny / nn)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(lam < 0, -(rx * nx + ry * ny) / np.where(lam < 0, lam, -1.0), np.inf)
+    neg = lam < 0
+    t = np.divide(-(rx * nx + ry * ny), lam, out=np.full(lam.shape, np.inf, lam.dtype), where=neg)
     return t * nx, t * ny, nx, ny, lam
 
 
@@ -405,7 +411,7 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
     params = (params or StripeParams()).validated()
     img, chan = intensity_image(image, params.channel)
     if img.dtype not in (np.uint8, np.uint16):
-        img = np.clip(np.rint(img), 0, 65535).astype(np.uint16 if img.max() > 255 else np.uint8)
+        img = np.clip(np.rint(img), 0, 65535).astype(np.uint16 if float(np.max(img)) > 255 else np.uint8)
     if mask is not None:
         mask = np.asarray(mask)
         if mask.shape[:2] != img.shape[:2]:
@@ -419,8 +425,11 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
     if orientation == "auto":
         orientation = _pick_orientation(img, params, mask)
     if orientation == "vertical":
-        pts = _extract_columns(cv2.transpose(img), params, None if mask is None else cv2.transpose(mask.astype(np.uint8)).astype(bool))
+        pts = _extract_columns(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T))
         pts = replace(pts, u=pts.v, v=pts.u, normal=pts.normal[:, ::-1].copy(), orientation="vertical")
+        if len(pts):
+            order = np.lexsort((pts.u, pts.v))
+            pts = pts.select(order)
     else:
         pts = _extract_columns(img, params, mask)
     pts.image_size = (W, H)
@@ -429,13 +438,16 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
 
 
 def _pick_orientation(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> str:
-    scale = _dn_scale(img.dtype)
-    thr = params.min_contrast_dn * scale
-    ch = _coarse(img, params, mask, scale)
-    cv_ = _coarse(cv2.transpose(img), params, None if mask is None else cv2.transpose(mask.astype(np.uint8)).astype(bool), scale)
+    thr = params.min_contrast_dn * _dn_scale(img.dtype)
+    ch = _coarse(img, params, mask)
+    cv_ = _coarse(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T))
     fh = np.mean(ch.contrast >= thr)
     fv = np.mean(cv_.contrast >= thr)
     return "vertical" if fv > fh else "horizontal"
+
+
+SIGMA_FIRST_PX = 2.0          #: kernel scale of the 1-D stage (and of auto mode's width measurement)
+SIGMA_AUTO_RANGE = (2.0, 3.0)  #: auto sigma = clip(width + 0.5, *range)
 
 
 def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> StripePoints:
@@ -445,28 +457,55 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
     sat = _saturation_level(img.dtype, params, float(img.max()))
     min_c = params.min_contrast_dn * scale
     weak_c = params.weak_contrast_dn * scale
-    s = float(params.sigma_px)
-    kernels = gaussian_kernels(s)
-    K = (kernels[0].size - 1) // 2
-    coarse = _coarse(img, params, mask, scale)
-    f = max(1, min(int(params.coarse_step), max(1, H // 8)))
+    coarse = _coarse(img, params, mask)
+    f = _coarse_step(params, H)
 
     cand = np.nonzero(coarse.contrast >= 0.5 * min_c)[0]
+    if cand.size == 0:
+        return StripePoints.empty("horizontal", (W, H))
     doubled_col = np.zeros(W, bool)
     doubled_col[cand] = (coarse.second[cand] >= 0) & (coarse.second_contrast[cand] >= np.maximum(
         params.doubled_ratio * coarse.contrast[cand], min_c))
-    if cand.size == 0:
-        return StripePoints.empty("horizontal", (W, H))
-
-    bands = [(cand, coarse.centre[cand], np.zeros(cand.size, bool))]
+    present = coarse.contrast >= min_c
+    bands = [(cand, coarse.centre[cand])]
     if params.all_points:
         dc = cand[doubled_col[cand]]
         if dc.size:
-            bands.append((dc, coarse.second[dc], np.ones(dc.size, bool)))
+            bands.append((dc, coarse.second[dc]))
+
+    s1 = float(params.sigma_px) if params.sigma_px is not None else SIGMA_FIRST_PX
+    k1 = gaussian_kernels(s1)
+    K1 = (k1[0].size - 1) // 2
+    S_max = float(np.hypot(max(s1, SIGMA_AUTO_RANGE[1]), params.max_width_px))
+    L = int(np.ceil(2.0 * S_max)) + 1
+    Rb = int(np.ceil(1.5 * S_max)) + 1
+    K_max = int(np.ceil(3.0 * max(s1, SIGMA_AUTO_RANGE[1])))
+    half = f + 1 + L + 2
+    colsT = _Columns(img, pad=half + 2 * K_max + Rb + 4)
+    stage1 = [_stage1(colsT, cols, centre, k1, K1, f, L, half) for cols, centre in bands]
+
+    # kernel scale of the 2-D stage
+    if params.sigma_px is not None:
+        s2 = float(params.sigma_px)
+    else:
+        S_col = stage1[0]["S_col"]
+        w_col = np.sqrt(np.maximum(S_col**2 - s1 * s1 - 1.0 / 6.0, 0.0))
+        w_med = float(np.median(w_col)) if w_col.size else SIGMA_FIRST_PX
+        s2 = float(np.clip(np.round((w_med + 0.5) * 4) / 4, *SIGMA_AUTO_RANGE))
+    k2 = gaussian_kernels(s2)
+    # columns whose 2-D neighbourhood (+-2 sigma) is not all stripe: a line end, a gap, the image
+    # side. The across-column smoothing would average a one-sided window there (biased on a
+    # slanted line), so those columns use the exact per-column 1-D estimate instead.
+    reach = int(np.ceil(2.0 * s2))
+    cs = np.concatenate([[0], np.cumsum(present)])
+    lo = np.arange(W) - reach
+    hi = np.arange(W) + reach + 1
+    supported = (lo >= 0) & (hi <= W)
+    supported[supported] = (cs[hi[supported]] - cs[lo[supported]]) == (2 * reach + 1)
 
     out = []
-    for cols, centre, is_second in bands:
-        res = _fine(img, cols, centre, params, kernels, K, f, sat, min_c, weak_c)
+    for (cols, centre), st in zip(bands, stage1):
+        res = _stage2(colsT, cols, centre, st, params, s1, s2, k2, Rb, sat, min_c, weak_c, supported[cols])
         if res is None:
             continue
         ucol, u, v, inten, width, contrast, nx, ny, flags = res
@@ -485,64 +524,71 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
                        width[order].astype(np.float64), contrast[order].astype(np.float64),
                        flags[order].astype(np.int32), np.column_stack([nx[order], ny[order]]).astype(np.float64),
                        "horizontal", (W, H))
+    pts.meta["sigma_px"] = s2
     return pts
 
 
-def _fine(img, cols, centre, params, kernels, K, f, sat, min_c, weak_c):
-    """Steger refinement of the bands ``centre`` (full-res rows) of columns ``cols``."""
-    H, W = img.shape
-    s = float(params.sigma_px)
-    S_max = float(np.hypot(s, params.max_width_px))
-    L = int(np.ceil(2.0 * S_max)) + 1
-    search = f + 1
-    half = search + L + 2
-    raw, Y0, Y1, Y2 = _column_strip(img, centre, cols, half, K, kernels)
+def _stage1(colsT: _Columns, cols, centre, kernels, K, f, L, half) -> dict:
+    """1-D stage: the strip along each column filtered along the column (exact per column):
+    centre pixel (max of the smoothed profile, one Newton step) and smoothed width S_col."""
     n = cols.size
     idx = np.arange(n)
-    # centre pixel: max of the smoothed profile near the coarse centre, then one Newton step
-    win = slice(half - search, half + search + 1)
-    i0 = np.argmax(Y0[win], axis=0) + (half - search)
-    y1, y2 = Y1[i0, idx], Y2[i0, idx]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        step = np.where(y2 < 0, -y1 / np.where(y2 < 0, y2, -1.0), 0.0)
-    step = np.clip(step, -1.5, 1.5)
+    search = f + 1
+    raw = colsT.windows(cols, centre - half - K, 2 * (half + K) + 1).astype(np.float32)  # (n, len)
+    one = np.ones(1, np.float32)
+    Y0, Y1, Y2 = (cv2.sepFilter2D(raw, cv2.CV_32F, k, one, borderType=cv2.BORDER_REPLICATE)[:, K: raw.shape[1] - K]
+                  for k in kernels)
+    i0 = np.argmax(Y0[:, half - search: half + search + 1], axis=1) + (half - search)
+    y1, y2 = Y1[idx, i0], Y2[idx, i0]
+    step = np.clip(np.divide(-y1, y2, out=np.zeros_like(y1), where=y2 < 0), -1.5, 1.5)
     i1 = np.clip(np.rint(i0 + step).astype(np.int64), L + 1, 2 * half - L - 1)
-    row1 = centre + (i1 - half)  # absolute row of the centre pixel
     S_col = _width_sigma(Y1, i1, L)
+    # exact 1-D estimate along the column (used where the 2-D neighbourhood is incomplete)
+    y1, y2 = Y1[idx, i1], Y2[idx, i1]
+    e = np.divide(-y1, y2, out=np.full_like(y1, np.inf), where=y2 < 0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        t1 = 2 * e / (1 + np.sqrt(1 + 4 * e * e / np.maximum(S_col, 0.5) ** 2))
+    return {"row1": centre + (i1 - half), "S_col": S_col, "raw": raw[:, K: raw.shape[1] - K],
+            "half": half, "t1": t1, "ridge1": -y2}
 
+
+def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: float, s: float, kernels,
+            Rb: int, sat, min_c, weak_c, supported: np.ndarray):
+    """2-D stage: Steger at the centre pixels (profile mode) or over the band (all points)."""
+    H = colsT.H
+    K = (kernels[0].size - 1) // 2
+    n = cols.size
+    idx = np.arange(n)
+    row1, S_col = st["row1"], st["S_col"]
     if params.all_points:
-        Rb = int(np.ceil(1.5 * S_max)) + 1
         n_out = 2 * Rb + 1
         rows0 = row1 - Rb
     else:
         n_out = 3
         rows0 = row1 - 1
-    rx, ry, rxx, rxy, ryy = _hessian_at(img, rows0, cols, n_out, K, kernels)
+    rx, ry, rxx, rxy, ryy = _hessian_at(colsT, rows0, cols, n_out, K, kernels)
     tnx, tny, nx, ny, lam = _steger(rx, ry, rxx, rxy, ryy)
-    S_n = np.abs(ny) * S_col[None, :]
-    S_n = np.where(np.abs(ny) > 0.3, S_n, S_col[None, :])  # steep lines: the column width is a poor proxy
+    # stripe width along the column (stage-1 scale removed), then across the line
+    w_col = np.sqrt(np.maximum(S_col**2 - s1 * s1 - 1.0 / 6.0, 0.0))[None, :]
+    w_n = np.where(np.abs(ny) > 0.3, np.abs(ny) * w_col, w_col)  # steep: the column width is a poor proxy
+    S_n = np.sqrt(w_n * w_n + s * s + 1.0 / 6.0)  # smoothed sigma across the line at this scale
     # Newton-step correction for a Gaussian profile of smoothed sigma S: the one-step estimate
     # is e = t / (1 - t^2 / S^2), so t = 2 e / (1 + sqrt(1 + 4 e^2 / S^2)) (removes the
     # sub-pixel-phase bias, up to 0.015 px at |t| = 0.5).
     with np.errstate(invalid="ignore", over="ignore"):
-        e2 = tnx * tnx + tny * tny
-        corr = 2.0 / (1.0 + np.sqrt(1.0 + 4.0 * e2 / np.maximum(S_n, 0.5) ** 2))
+        corr = 2.0 / (1.0 + np.sqrt(1.0 + 4.0 * (tnx * tnx + tny * tny) / (S_n * S_n)))
     corr = np.where(np.isfinite(corr), corr, 1.0)
-    tnx, tny = tnx * corr, tny * corr
-    inside = (np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (lam < 0)
-    contrast = -lam * np.maximum(S_n, s) ** 2
-    ok = inside & (contrast >= min_c) & (rows0[None, :] + np.arange(n_out)[:, None] >= 0) & (
-        rows0[None, :] + np.arange(n_out)[:, None] < H)
+    with np.errstate(invalid="ignore"):
+        tnx, tny = tnx * corr, tny * corr
+    contrast = -lam * S_n * S_n
+    prow_all = rows0[None, :] + np.arange(n_out)[:, None]
+    ok = (np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (lam < 0) & (contrast >= min_c) & (prow_all >= 0) & (prow_all < H)
 
     if params.all_points:
         m_idx, c_idx = np.nonzero(ok)
         prow = rows0[c_idx] + m_idx
         u = cols[c_idx] + tnx[m_idx, c_idx]
         v = prow + tny[m_idx, c_idx]
-        nxs, nys = nx[m_idx, c_idx], ny[m_idx, c_idx]
-        con = contrast[m_idx, c_idx]
-        sc = S_col[c_idx]
-        ucol = cols[c_idx]
     else:
         ok &= np.abs(ny) >= params.min_normal
         # one point per column: the accepted candidate with the smallest offset
@@ -552,28 +598,34 @@ def _fine(img, cols, centre, params, kernels, K, f, sat, min_c, weak_c):
         c_idx = idx[good]
         m_idx = best[good]
         prow = rows0[c_idx] + m_idx
-        nxs, nys = nx[m_idx, c_idx], ny[m_idx, c_idx]
-        t = tnx[m_idx, c_idx] * nxs + tny[m_idx, c_idx] * nys  # signed offset along n
+        t = tnx[m_idx, c_idx] * nx[m_idx, c_idx] + tny[m_idx, c_idx] * ny[m_idx, c_idx]  # signed offset along n
         # move along the line direction to the column: v = row + t / ny
         u = cols[c_idx].astype(np.float64)
-        v = prow + t / nys
-        con = contrast[m_idx, c_idx]
-        sc = S_col[c_idx]
-        ucol = cols[c_idx]
+        v = prow + t / ny[m_idx, c_idx]
+        # incomplete neighbourhood (line end, gap, image side): the exact per-column estimate
+        t1 = st["t1"][c_idx]
+        use1 = ~supported[c_idx] & np.isfinite(t1) & (np.abs(t1) <= 1.0)
+        v = np.where(use1, st["row1"][c_idx] + t1, v)
     if u.size == 0:
         return None
-    # width across the line
-    Sn = np.where(np.abs(nys) > 0.3, sc * np.abs(nys), sc)
-    width = np.sqrt(np.maximum(Sn * Sn - s * s - 1.0 / 6.0, 0.0))  # minus the two pixel boxes (1/12 each)
+    nxs, nys = nx[m_idx, c_idx], ny[m_idx, c_idx]
+    con = contrast[m_idx, c_idx]
+    width = w_n[m_idx, c_idx] if w_n.shape[0] > 1 else w_n[0, c_idx]
+    wide = width > params.max_width_px  # wider than any laser line: background texture, glare
+    if wide.any():
+        keep = ~wide
+        u, v, prow, m_idx, c_idx, nxs, nys, con, width = (a[keep] for a in (u, v, prow, m_idx, c_idx, nxs, nys, con, width))
+        if u.size == 0:
+            return None
     # raw peak intensity: max of the three pixels around the centre along the column
-    vi = np.clip(np.rint(v).astype(np.int64), 0, H - 1)
-    ui = np.clip(np.rint(u).astype(np.int64), 0, W - 1)
-    trio = np.stack([img[np.clip(vi + d, 0, H - 1), ui] for d in (-1, 0, 1)])
-    inten = trio.max(axis=0).astype(np.float64)
+    raw, half = st["raw"], st["half"]
+    j = np.clip(half + (prow - centre[c_idx]), 1, raw.shape[1] - 2)
+    trio = raw[c_idx[:, None], j[:, None] + np.array([-1, 0, 1])[None, :]]
+    inten = trio.max(axis=1).astype(np.float64)
     flags = np.zeros(u.size, np.int32)
     flags |= np.where(inten >= sat, FLAG_SATURATED, 0).astype(np.int32)
     flags |= np.where(con < weak_c, FLAG_WEAK, 0).astype(np.int32)
-    return ucol, u, v, inten, width, con, nxs, nys, flags
+    return cols[c_idx], u, v, inten, width, con, nxs, nys, flags
 
 
 # =========================================================================== baselines

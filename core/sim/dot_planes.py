@@ -73,6 +73,11 @@ class DotPlanesScene:
     nominal_fps: float = NOMINAL_FPS
 
     @property
+    def n_frames(self) -> int:
+        """Frames in one pass over all planes."""
+        return self.n_planes * max(int(self.hold_frames), 1)
+
+    @property
     def planes_y_mm(self) -> np.ndarray:
         return self.first_mm + self.step_mm * np.arange(self.n_planes)
 
@@ -88,8 +93,7 @@ class DotPlanesScene:
         def fn(x: np.ndarray, y: np.ndarray) -> np.ndarray:
             a = t.albedo_bgr(x, y)
             if hidden:  # red dot covered by a black dot-sized sticker
-                p = t.pitch_mm
-                m = (x**2 + y**2) <= (t.dot_diameter_mm / 2) ** 2 + 1e-9 * p
+                m = (x**2 + y**2) <= (t.dot_diameter_mm / 2) ** 2
                 a[m] = np.asarray(t.dot_bgr, np.float32)
             if occl == "left-half":
                 a[x > 0.5 * t.pitch_mm] = np.float32(0.35)

@@ -236,8 +236,13 @@ def make_hand_eye_scene(
     robot: VirtualRobot | None = None,
     requests: list[pose_diversity.PoseRequest] | None = None,
     hold_frames: int = 4,
+    supersample: int = 2,
 ) -> HandEyeScene:
-    """Build the hand-eye scene (see the module docstring). ``fill``: pattern width / image width at the start pose."""
+    """Build the hand-eye scene (see the module docstring).
+
+    ``fill``: pattern width / image width at the start pose; ``supersample``: render samples per
+    pixel axis (2 = anti-aliased edges; 1 is 4x faster, for GUI tests).
+    """
     spec = target if isinstance(target, TargetSpec) else find_target(target)
     cam = camera or CameraModel.paper_default()
     rob = robot or VirtualRobot(pose_noise_mm=pose_noise_mm, pose_noise_deg=pose_noise_deg)
@@ -264,7 +269,7 @@ def make_hand_eye_scene(
     scene = HandEyeScene(
         camera=cam, spec=spec, robot=rob, T_base_board=T_bb, requests=list(reqs), T_true=T_true, T_reported=T_rep,
         seed=seed, hold_frames=hold_frames, read_noise_dn=read_noise_dn, blur_sigma_px=blur_sigma_px,
-        controller=VirtualPoseController(controller_format),
+        controller=VirtualPoseController(controller_format), supersample=supersample,
     )
     scene.goto(0)
     return scene

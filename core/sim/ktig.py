@@ -68,6 +68,45 @@ def ktig_T_cam_work(distance_mm: float = 111.2, elevation_deg: float = 40.0,
     return invert_T(look_at(eye, tgt, (0, 0, 1)))
 
 
+def _project(camera: CameraModel, T_cam_work: np.ndarray, p_work) -> np.ndarray:
+    pc = apply_T(T_cam_work, np.asarray(p_work, float).reshape(1, 3))
+    return camera.project(pc)[0]
+
+
+def _compute_geometry(cam: CameraModel, T: np.ndarray) -> dict:
+    """Static per-pixel layers of the torch camera view (see KtigScene)."""
+    g: dict = {}
+    x, y, valid = intersect_plane(cam, T, 1)
+    X = np.where(valid, x, 0).astype(np.float32)
+    Y = np.where(valid, y, 0).astype(np.float32)
+    h, w = X.shape
+    g["X"], g["Y"] = X, Y
+    # lateral and along-travel footprint of a pixel on the plate (mm per px)
+    g["dXdu"] = np.abs(np.gradient(X, axis=1)).astype(np.float32) + 1e-6
+    g["dYdv"] = np.abs(np.gradient(Y, axis=0)).astype(np.float32) + 1e-6
+    g["illum"] = (0.07 + 0.30 / (1.0 + (X ** 2 + Y ** 2) / 36.0)).astype(np.float32)
+    g["uv_torch_plate"] = _project(cam, T, [0.0, 0.0, 0.0])
+    g["uv_tip_nominal"] = _project(cam, T, [0.0, 0.0, 2.2])
+    g["arc_u_px"] = float(g["uv_torch_plate"][0])
+    # image scale of the torch axis (px per mm of height) and lateral (px per mm) near the tip
+    g["px_per_mm_z"] = float(_project(cam, T, [0, 0, 0])[1] - _project(cam, T, [0, 0, 1.0])[1])
+    g["px_per_mm_x"] = float(_project(cam, T, [1.0, 0, 2.0])[0] - _project(cam, T, [0, 0, 2.0])[0])
+    # streak texture of the ground plate surface (along travel) as a function of plate X
+    trng = np.random.default_rng(9001)
+    n = 24000  # 0.0025 mm steps over +/- 30 mm
+    tex = cv2.GaussianBlur(trng.standard_normal(n).astype(np.float32).reshape(1, -1), (0, 0), 3.0).ravel()
+    tex2 = cv2.GaussianBlur(trng.standard_normal(n).astype(np.float32).reshape(1, -1), (0, 0), 40.0).ravel()
+    g["_streak"] = (0.6 * tex / tex.std() + 0.4 * tex2 / tex2.std()).astype(np.float32) * 0.035
+    g["_streak_step"] = 60.0 / n
+    g["_streak_base"] = ((X + 30.0) / np.float32(g["_streak_step"])).astype(np.int32)
+    uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    g["_uu"], g["_vv"] = uu, vv
+    g["_row_ymin"], g["_row_ymax"] = Y.min(axis=1), Y.max(axis=1)
+    # a bank of white Gaussian noise; each frame takes a random contiguous slice of it
+    g["_noise_bank"] = np.random.default_rng(4242).standard_normal(h * w * 3, dtype=np.float32)
+    return g
+
+
 @dataclass
 class FrameParams:
     """The random draw of one frame (all mm / relative radiance / px)."""
@@ -137,6 +176,16 @@ class KtigScene:
         self.n_frames = max(1, int(round(self.travel_mm / self.speed_mm_s * self.nominal_fps)))
         self.camera = ktig_camera()
         self.T_cam_work = ktig_T_cam_work()
+        # the plates' cut edges: lateral roughness of each gap edge along the seam (mm), fixed to
+        # the plates (a function of the path position), and the high-low glint of each edge
+        erng = np.random.default_rng((self.seed, 99))
+        n = int(self.travel_mm / 0.01) + 4000
+        self._edge_step = 0.01
+        self._edge_rough = [
+            (cv2.GaussianBlur(erng.standard_normal(n).astype(np.float32).reshape(1, -1), (0, 0), 30.0).ravel())
+            for _ in range(2)]
+        self._edge_rough = [r / max(float(r.std()), 1e-9) * np.float32(0.008) for r in self._edge_rough]
+        self._edge_glint = erng.uniform(0.04, 0.16, 2)
         self._lock = threading.Lock()
         self._correction_mm = 0.0
         self._setup_geometry()
@@ -153,43 +202,22 @@ class KtigScene:
             return self._correction_mm
 
     # ------------------------------------------------------------------ geometry
+    _GEOMETRY: dict = {}
+
     def _setup_geometry(self) -> None:
-        cam, T = self.camera, self.T_cam_work
-        x, y, valid = intersect_plane(cam, T, 1)
-        self.X = np.where(valid, x, 0).astype(np.float32)
-        self.Y = np.where(valid, y, 0).astype(np.float32)
-        h, w = self.X.shape
-        # lateral and along-travel footprint of a pixel on the plate (mm per px)
-        self.dXdu = np.abs(np.gradient(self.X, axis=1)).astype(np.float32) + 1e-6
-        self.dYdv = np.abs(np.gradient(self.Y, axis=0)).astype(np.float32) + 1e-6
-        r2 = self.X ** 2 + self.Y ** 2
-        self.illum = (0.07 + 0.30 / (1.0 + r2 / 36.0)).astype(np.float32)
-        self.uv_torch_plate = self.project([0.0, 0.0, 0.0])
-        self.uv_tip_nominal = self.project([0.0, 0.0, 2.2])
-        self.arc_u_px = float(self.uv_torch_plate[0])
-        # image scale of the torch axis (px per mm of height) and lateral (px per mm) near the tip
-        self.px_per_mm_z = float(self.project([0.0, 0.0, 0.0])[1] - self.project([0.0, 0.0, 1.0])[1])
-        self.px_per_mm_x = float(self.project([1.0, 0.0, 2.0])[0] - self.project([0.0, 0.0, 2.0])[0])
-        # streak texture (ground plate surface, along travel) as a function of plate X
-        trng = np.random.default_rng(9001)
-        n = 24000  # 0.0025 mm steps over +/- 30 mm
-        tex = trng.standard_normal(n).astype(np.float32)
-        tex = cv2.GaussianBlur(tex.reshape(1, -1), (0, 0), 3.0).ravel()
-        tex2 = cv2.GaussianBlur(trng.standard_normal(n).astype(np.float32).reshape(1, -1), (0, 0), 40.0).ravel()
-        self._streak = (0.6 * tex / tex.std() + 0.4 * tex2 / tex2.std()).astype(np.float32) * 0.035
-        self._streak_step = 60.0 / n
-        self._streak_base = ((self.X + 30.0) / np.float32(self._streak_step)).astype(np.int32)
-        uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-        self._uu, self._vv = uu, vv
-        self._row_ymin, self._row_ymax = self.Y.min(axis=1), self.Y.max(axis=1)
-        # a bank of white Gaussian noise; each frame takes a random contiguous slice of it
-        self._noise_bank = np.random.default_rng(self.seed + 4242).standard_normal(
-            h * w * 3, dtype=np.float32)
+        """Per-pixel plate coordinates and the static layers, shared by every scene instance
+        (the camera and its pose are fixed), so building a scene is cheap after the first."""
+        key = (self.camera.K.tobytes(), self.camera.dist.tobytes(), self.T_cam_work.tobytes())
+        geo = KtigScene._GEOMETRY.get(key)
+        if geo is None:
+            geo = _compute_geometry(self.camera, self.T_cam_work)
+            KtigScene._GEOMETRY.clear()
+            KtigScene._GEOMETRY[key] = geo
+        self.__dict__.update(geo)
 
     def project(self, p_work) -> np.ndarray:
         """Image point (u, v) px of a work-frame point (mm)."""
-        pc = apply_T(self.T_cam_work, np.asarray(p_work, float).reshape(1, 3))
-        return self.camera.project(pc)[0]
+        return _project(self.camera, self.T_cam_work, p_work)
 
     def travel_at(self, index: int) -> float:
         """Travel position (mm along the path) of frame ``index``."""
@@ -323,13 +351,21 @@ class KtigScene:
             cs0, cs1 = max(0, int(u_lo - 2 * gpx - 8)), min(w, int(u_hi + 2 * gpx + 8))
             Xs, Ys = X[rs0:, cs0:cs1], Y[rs0:, cs0:cs1]
             xline = xs_of(Ys).astype(np.float32)
-            d = np.abs(Xs - xline)
+            rel = Xs - xline
+            d = np.abs(rel)
             frac = np.clip((y_tip - Ys) / p.taper_mm, 0.0, 1.0) ** p.taper_pow
             half_w = np.float32(p.gap_mm / 2) * frac
             dxu = self.dXdu[rs0:, cs0:cs1]
-            gap_cov = np.clip((half_w - d) / dxu + 0.5, 0, 1) * (Ys < y_tip)
-            # the two plate edges catch a little arc light (a faint glint along the gap)
-            glint = 0.10 * np.exp(-(((d - p.gap_mm / 2 - 0.03) / 0.03) ** 2)) * (Ys < y_tip)
+            ke = np.clip(((s + 20.0 - Ys) / self._edge_step).astype(np.int32), 0, len(self._edge_rough[0]) - 1)
+            e_left = -half_w + self._edge_rough[0][ke]
+            e_right = half_w + self._edge_rough[1][ke]
+            gap_cov = (np.clip((rel - e_left) / dxu + 0.5, 0, 1) * np.clip((e_right - rel) / dxu + 0.5, 0, 1)
+                       * (Ys < y_tip))
+            # the two plate edges catch a little arc light (a glint along each edge; unequal when
+            # the plates are not flush)
+            gl, gr = self._edge_glint
+            glint = (gl * np.exp(-(((e_left - rel - 0.03) / 0.03) ** 2))
+                     + gr * np.exp(-(((rel - e_right - 0.03) / 0.03) ** 2))) * (Ys < y_tip)
             # molten tongue between the tip and the pool edge
             tongue = np.clip((0.8 * p.gap_mm - d) / dxu + 0.5, 0, 1) * (Ys >= y_tip) * (Ys < y_edge + 0.05)
             sub = rad[rs0:, cs0:cs1]
@@ -363,6 +399,17 @@ class KtigScene:
         arc = p.arc_gain * env * np.exp(-((uu - np.float32(u_arc)) / width) ** 2)
         sub = sub + arc.astype(np.float32)
         rad[ra0:ra1, ca0:ca1] = sub
+
+        # --- glare: arc light reflected by the plate near the pool, drifting patches
+        for _ in range(int(rng.poisson(1.2 * (1.0 if self.vary else 0.0)))):
+            gu = rng.uniform(uc - 260, uc + 260)
+            gv = rng.uniform(float(self.uv_torch_plate[1]) + 60, float(self.uv_torch_plate[1]) + 320)
+            sg = rng.uniform(8, 30)
+            amp = rng.uniform(0.05, 0.22)
+            g0, g1 = max(0, int(gv - 3 * sg)), min(h, int(gv + 3 * sg) + 1)
+            q0, q1 = max(0, int(gu - 3 * sg)), min(w, int(gu + 3 * sg) + 1)
+            gy, gx = np.mgrid[g0:g1, q0:q1].astype(np.float32)
+            rad[g0:g1, q0:q1] += amp * np.exp(-((gx - gu) ** 2 + ((gy - gv) * 1.8) ** 2) / (2 * sg * sg))
 
         # --- spatter: small bright streaks anywhere
         for _ in range(p.n_spatter):

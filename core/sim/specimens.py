@@ -74,11 +74,13 @@ COMPARISON_GRADES: tuple[Grade, ...] = (
     Grade("Ra800", 800.0, 0.32, "very rough"),
 )
 GRADES_BY_NAME = {g.name: g for g in COMPARISON_GRADES}
-#: Weld grades of paper 000 Fig. 15-16, each drawn like the specimen that stands for it.
+#: Weld grades of paper 000 Fig. 15-16 (the simulator's choice). Their lateral scales are those of
+#: the specimens that stand for each grade in the default grading (Ra6.3 / Ra100 / Ra800); their
+#: heights are kept weld-like (a bead is ~1-2 mm high), so Sa alone does not tell "very rough".
 WELD_GRADES: dict[str, Grade] = {
-    "smooth": GRADES_BY_NAME["Ra25"],
-    "rough": GRADES_BY_NAME["Ra100"],
-    "very rough": GRADES_BY_NAME["Ra800"],
+    "smooth": Grade("smooth", 8.0, 0.04, "smooth"),
+    "rough": Grade("rough", 40.0, 0.16, "rough"),
+    "very rough": Grade("very rough", 90.0, 0.32, "very rough"),
 }
 
 
@@ -265,6 +267,8 @@ class LapWeldTruth:
     b_x_mm: np.ndarray        #: (P,) x of the toe B, on the lower plate
     c_x_mm: np.ndarray        #: (P,) x of the top C
     defects: list = field(default_factory=list)
+    grade_rows: np.ndarray | None = None   #: (P,) index into ``grades`` of each profile
+    grades: tuple[str, ...] = ()
 
 
 @dataclass
@@ -324,7 +328,7 @@ def lap_weld_section(x: np.ndarray, plate_mm: float, xa: float, xb: float, zc: f
 
 
 def reflected_intensity(x: np.ndarray, z: np.ndarray, dzdx: np.ndarray, dzdy: np.ndarray, geo: SensorGeometry,
-                        albedo: float = 1.0, specular: float = 0.35, shininess: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+                        albedo: float = 1.0, specular: float = 1.2, shininess: float = 40.0) -> tuple[np.ndarray, np.ndarray]:
     """(diffuse, specular) stripe intensity of points on the sheet y = 0 (relative units).
 
     Diffuse: albedo * cos(theta_i) / r_laser (a fan sheet's irradiance falls as 1 / r).
@@ -347,6 +351,64 @@ def reflected_intensity(x: np.ndarray, z: np.ndarray, dzdx: np.ndarray, dzdy: np
     return diffuse, spec
 
 
+SATURATION_LEVEL = 1.6
+
+
+def stripe_loss(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, dzdy: np.ndarray | None, geometry: SensorGeometry,
+    loss_target: float = 0.3, intensity_noise: float = 0.03, speckle_share: float = 0.12,
+    height_noise_mm: float = 0.005, rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stripe intensity and loss on profiles z (P, N) at x (N,), y (P,) (paper 001 Fig. 1).
+
+    Returns (z measured with NaN where lost, intensity, saturated mask, cause codes LOSS_*).
+    Specular glints (intensity above ``SATURATION_LEVEL``) saturate: lost, intensity clipped.
+    Ambient-light patches (smooth blobs 0.5-1.5 mm x 0.5-2 mm) make the stripe too faint against
+    the background where intensity / ambient falls below a limit, set so that
+    ``loss_target * (1 - speckle_share)`` of the points are lost; their intensity is still
+    measured but noisier. Short speckle drop-outs (1-3 points) make the rest.
+    """
+    rng = rng or np.random.default_rng(0)
+    P, n = z.shape
+    dx = float(np.median(np.diff(x)))
+    dzdx = np.gradient(z, dx, axis=1)
+    X = np.broadcast_to(x, z.shape)
+    diffuse, spec = reflected_intensity(X, z, dzdx, np.zeros_like(z) if dzdy is None else dzdy, geometry)
+    true_int = diffuse + spec
+    measured = true_int * (1 + intensity_noise * rng.standard_normal(z.shape))
+    cause = np.zeros(z.shape, np.int8)
+    saturated = true_int > SATURATION_LEVEL
+    cause[saturated] = LOSS_SPECULAR
+    amb = np.zeros(z.shape)
+    length = P * (float(np.median(np.diff(y))) if P > 1 else 1.0)
+    n_blobs = max(1, int(round(1.5 * length * (x[-1] - x[0]) / 20.0)))
+    for _ in range(n_blobs):
+        bx, by = rng.uniform(x[0], x[-1]), rng.uniform(y[0] - 1, y[-1] + 1)
+        sx, sy = rng.uniform(0.5, 1.5), rng.uniform(0.5, 2.0)
+        amb += rng.uniform(0.6, 1.4) * np.exp(-0.5 * (((x[None, :] - bx) / sx) ** 2 + ((y[:, None] - by) / sy) ** 2))
+    ratio = amb / np.maximum(true_int, 1e-6)
+    amb_target = loss_target * (1.0 - speckle_share)
+    thr = np.quantile(ratio[~saturated], 1.0 - amb_target) if amb_target > 0 else np.inf
+    ambient_lost = (ratio > thr) & ~saturated
+    cause[ambient_lost] = LOSS_AMBIENT
+    noise = 0.03 * np.sqrt(amb / max(thr, 1e-9)) * rng.standard_normal(z.shape)
+    measured = np.where(ambient_lost, measured + noise, measured)
+    n_speckle = int(round(speckle_share * loss_target * z.size / 2.0))
+    if n_speckle:
+        pp = rng.integers(0, P, n_speckle)
+        ii = rng.integers(0, max(n - 3, 1), n_speckle)
+        ll = rng.integers(1, 4, n_speckle)
+        hit = np.zeros(z.shape, bool)
+        for k in range(3):
+            sel = ll > k
+            hit[pp[sel], np.minimum(ii[sel] + k, n - 1)] = True
+        cause[hit & (cause == LOSS_NONE)] = LOSS_SPECKLE
+    lost = cause != LOSS_NONE
+    z_meas = np.where(lost, np.nan, z + height_noise_mm * rng.standard_normal(z.shape))
+    intensity = np.where(saturated, SATURATION_LEVEL, measured)
+    return z_meas, intensity, saturated, cause
+
+
 def lap_weld_scan(
     n_profiles: int = 200,
     spacing_mm: float = 0.05,
@@ -356,6 +418,9 @@ def lap_weld_scan(
     loss_target: float = 0.3,
     intensity_noise: float = 0.03,
     defect_rate: float = 0.3,
+    speckle_share: float = 0.12,
+    grades: tuple[tuple[float, str], ...] | None = None,
+    ripple_mm: float = 0.04,
     geometry: SensorGeometry | None = None,
     seed: int = 0,
 ) -> LapWeldScan:
@@ -365,8 +430,13 @@ def lap_weld_scan(
         n_profiles: profiles along the weld, ``profile_pitch_mm`` apart.
         spacing_mm: stripe sample spacing across the weld; x runs -half_width..+half_width.
         plate_mm: upper plate thickness (the upper plate is on the left, x < A).
-        loss_target: wanted mean share of lost stripe points (ambient patches are scaled to it;
-            glints and speckle add a few percent on top).
+        loss_target: wanted mean share of lost stripe points (ambient patches are scaled to
+            ``1 - speckle_share`` of it, short speckle drop-outs make the rest; saturated glints,
+            if any, add on top).
+        speckle_share: share of the loss from short (1-3 point) drop-outs.
+        grades: optional (y_start_mm, grade) stretches of bead roughness (``WELD_GRADES`` or
+            specimen names); None gives a fine 10 um roughness only.
+        ripple_mm: amplitude of the solidification ripples (their slopes along y make the glints).
         intensity_noise: relative (speckle) noise of the measured intensity.
         defect_rate: share of the weld length carrying a local defect (bump or undercut).
     """
@@ -388,7 +458,7 @@ def lap_weld_scan(
     # Ripples along the travel (they tilt the normal in y and make glints)
     on_bead = (x[None, :] > xa[:, None]) & (x[None, :] < xb[:, None])
     ripple_pitch = 1.1
-    ripple_amp = 0.03
+    ripple_amp = ripple_mm
     phase = 2 * math.pi * (y[:, None] - 0.05 * (x[None, :] - 0.5) ** 2) / ripple_pitch
     z += ripple_amp * np.sin(phase) * on_bead
     dzdy = ripple_amp * 2 * math.pi / ripple_pitch * np.cos(phase) * on_bead
@@ -403,46 +473,55 @@ def lap_weld_scan(
         bump = amp * np.exp(-0.5 * (((x[None, :] - xc) / sx) ** 2 + ((y[:, None] - yc) / sy) ** 2))
         z += bump * on_bead
         defects.append({"x_mm": xc, "y_mm": yc, "height_mm": amp, "sx_mm": sx, "sy_mm": sy})
-    # fine roughness
-    z += 0.01 * gaussian_random_field(z.shape, spacing_mm, profile_pitch_mm, 0.1, rng) * on_bead
-    dzdx = np.gradient(z, spacing_mm, axis=1)
-    X = np.broadcast_to(x, z.shape)
-    diffuse, spec = reflected_intensity(X, z, dzdx, dzdy, geo)
-    true_int = diffuse + spec
-    measured = true_int * (1 + intensity_noise * rng.standard_normal(z.shape))
-    cause = np.zeros(z.shape, np.int8)
-    # Specular glints saturate the sensor: the intensity is clipped and the centre line fails
-    sat_level = 1.6
-    saturated = true_int > sat_level
-    cause[saturated] = LOSS_SPECULAR
-    # Ambient light patches (sun, arc glare): the stripe contrast falls below what the extractor
-    # needs. Patches are smooth blobs in (x, y); the stripe is lost where intensity / ambient < c.
-    amb = np.zeros(z.shape)
-    n_blobs = max(1, int(round(1.5 * n_profiles * profile_pitch_mm)))
-    for _ in range(n_blobs):
-        bx, by = rng.uniform(-half_width_mm, half_width_mm), rng.uniform(y[0] - 1, y[-1] + 1)
-        sx, sy = rng.uniform(0.5, 1.5), rng.uniform(0.5, 2.0)
-        amb += rng.uniform(0.6, 1.4) * np.exp(-0.5 * (((X - bx) / sx) ** 2 + ((y[:, None] - by) / sy) ** 2))
-    # scale the ambient field so that the wanted share of points falls below the contrast limit
-    ratio = amb / np.maximum(true_int, 1e-6)
-    thr = np.quantile(ratio[~saturated], 1.0 - loss_target) if loss_target > 0 else np.inf
-    ambient_lost = (ratio > thr) & ~saturated
-    cause[ambient_lost] = LOSS_AMBIENT
-    # under ambient light the intensity is measured over a bright background: extra noise
-    measured = np.where(ambient_lost, measured + 0.03 * np.sqrt(amb / max(thr, 1e-9)) * rng.standard_normal(z.shape),
-                        measured)
-    # Speckle drop-outs: short gaps of 1-3 points
-    n_speckle = int(0.02 * z.size / 2)
-    for _ in range(n_speckle):
-        p, i = rng.integers(0, n_profiles), rng.integers(0, n - 3)
-        L = rng.integers(1, 4)
-        seg = slice(i, i + L)
-        free = cause[p, seg] == LOSS_NONE
-        cause[p, seg] = np.where(free, LOSS_SPECKLE, cause[p, seg])
-    lost = cause != LOSS_NONE
-    z_meas = np.where(lost, np.nan, z + 0.005 * rng.standard_normal(z.shape))
-    intensity = np.where(saturated, sat_level, measured)
-    truth = LapWeldTruth(z_mm=z, cause=cause, a_x_mm=xa, b_x_mm=xb, c_x_mm=np.full(n_profiles, np.nan), defects=defects)
+    # roughness of the bead surface
+    bead_w = np.clip(np.minimum(x[None, :] - xa[:, None], xb[:, None] - x[None, :]) / 0.5, 0, 1)
+    if grades is None:
+        z += 0.01 * gaussian_random_field(z.shape, spacing_mm, profile_pitch_mm, 0.1, rng) * bead_w
+        grade_rows = np.zeros(n_profiles, np.int16)
+    else:
+        starts = np.array([g0 for g0, _ in grades], float)
+        grade_rows = np.clip(np.searchsorted(starts, y, side="right") - 1, 0, len(grades) - 1).astype(np.int16)
+        for gi, (_, name) in enumerate(grades):
+            g = grade(name)
+            f, _ = scaled_roughness(z.shape, spacing_mm, profile_pitch_mm, g.ra_um, g.corr_mm, 0.8, rng)
+            lo = starts[gi]
+            hi = starts[gi + 1] if gi + 1 < len(grades) else np.inf
+            w = np.clip((y - lo) / 1.0 + 0.5, 0, 1) if gi > 0 else np.ones_like(y)
+            w = w * (np.clip((hi - y) / 1.0 + 0.5, 0, 1) if np.isfinite(hi) else 1.0)
+            z += f * w[:, None] * bead_w
+    z_meas, intensity, saturated, cause = stripe_loss(x, y, z, dzdy, geo, loss_target, intensity_noise,
+                                                      speckle_share, rng=rng)
+    truth = LapWeldTruth(z_mm=z, cause=cause, a_x_mm=xa, b_x_mm=xb, c_x_mm=np.full(n_profiles, np.nan), defects=defects,
+                         grade_rows=grade_rows, grades=tuple(n for _, n in grades) if grades else ())
     # C: the top of each true profile
     truth.c_x_mm = x[np.argmax(z, axis=1)]
+    return LapWeldScan(x_mm=x, y_mm=y, z_mm=z_meas, intensity=intensity, saturated=saturated, geometry=geo, truth=truth)
+
+
+def bead_scan(
+    length_mm: float = 60.0,
+    spacing_mm: float = 0.05,
+    grades: tuple[tuple[float, str], ...] = ((0.0, "smooth"), (20.0, "rough"), (40.0, "very rough")),
+    loss_target: float = 0.15,
+    ripple_mm: float = 0.005,
+    geometry: SensorGeometry | None = None,
+    seed: int = 0,
+) -> LapWeldScan:
+    """A weld bead on a plate (``bead_map``) scanned profile by profile, with stripe loss (``stripe_loss``).
+
+    The rows of the result are the profiles (y along the weld, ``spacing_mm`` apart); the truth
+    keeps the exact surface and each row's grade.
+    """
+    geo = geometry or SensorGeometry()
+    sim = bead_map(length_mm=length_mm, width_mm=20.0, spacing_mm=spacing_mm, grades=grades, ripple_mm=ripple_mm,
+                   noise_um=0.0, seed=seed)
+    hm = sim.heightmap
+    z = sim.truth.z_mm
+    x, y = hm.x_mm, hm.y_mm
+    dzdy = np.gradient(z, spacing_mm, axis=0)
+    rng = np.random.default_rng((seed, 1))
+    z_meas, intensity, saturated, cause = stripe_loss(x, y, z, dzdy, geo, loss_target, rng=rng)
+    bw = sim.heightmap.meta["bead_width_mm"] / 2
+    truth = LapWeldTruth(z_mm=z, cause=cause, a_x_mm=np.full(y.size, -bw), b_x_mm=np.full(y.size, bw),
+                         c_x_mm=x[np.argmax(z, axis=1)], grade_rows=sim.truth.grade_map, grades=sim.truth.grades)
     return LapWeldScan(x_mm=x, y_mm=y, z_mm=z_meas, intensity=intensity, saturated=saturated, geometry=geo, truth=truth)

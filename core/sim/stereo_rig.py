@@ -205,6 +205,7 @@ def default_rig(
     distance_mm: float = 217.0,
     baseline_mm: float = 110.0,
     elevation_deg: float = 35.0,
+    lens: str = "brown",
 ) -> StereoRig:
     """The paper-002-like rig in the preset world frame (see the module docstring).
 
@@ -212,7 +213,14 @@ def default_rig(
         distance_mm: distance from each camera centre to the world origin (approximately).
         baseline_mm: distance between the camera centres, along world x.
         elevation_deg: how far the cameras look down (from the horizontal y axis).
+        lens: "brown" (default): radial k1, k2 + tangential p1, p2, the 5-coefficient model
+            classical calibration fits; "prism": the same plus thin-prism terms (s1..s4) and a
+            slightly tilted sensor (tau_x, tau_y), i.e. a decentred lens and a tilted sensor
+            that the usual 5-coefficient model cannot represent (paper 002's "prism
+            distortion").
     """
+    if lens not in ("brown", "prism"):
+        raise ValueError(f"lens must be 'brown' or 'prism', not {lens!r}")
     el = np.deg2rad(elevation_deg)
     half = baseline_mm / 2.0
     r = np.sqrt(max(distance_mm**2 - half**2, 1.0))
@@ -234,8 +242,13 @@ def default_rig(
         dist=np.array([-0.22, 0.6, -1.2e-4, 2.5e-4, 0.0]),
         principal_offset_px=(-2.5, 4.0), camera_id="sim-pool-right",
     )
+    if lens == "prism":
+        # OpenCV 14-coefficient order: k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tau_x tau_y
+        left.dist = np.concatenate([left.dist, [0, 0, 0, 0.020, -0.8, -0.015, 0.6, 0.004, -0.003]])
+        right.dist = np.concatenate([right.dist, [0, 0, 0, -0.018, 0.5, 0.012, -0.7, -0.003, 0.004]])
     return StereoRig(left, right, invert_T(T_world_l), invert_T(T_world_r),
-                     focus_distance_mm=float(np.linalg.norm(eye_l)), f_number=F_NUMBER)
+                     focus_distance_mm=float(np.linalg.norm(eye_l)), f_number=F_NUMBER,
+                     name="sim-pool-rig" if lens == "brown" else "sim-pool-rig-prism")
 
 
 def undistort_pixels(cam: CameraModel, uv: np.ndarray) -> np.ndarray:

@@ -427,3 +427,30 @@ def _noise_texture(rng: np.random.Generator, shape: tuple[int, int], sigmas_texe
 def make_pool_scene(seed: int = 0, **options) -> WeldPoolScene:
     """GMAW weld pool under the arc seen by the stereo rig (paper 002)."""
     return WeldPoolScene(seed=seed, **options)
+
+
+def ideal_preset_calibration(rig: StereoRig | None = None, first_mm: float = -10.0, step_mm: float = 0.5,
+                             n_planes: int = 41):
+    """A preset (dot-matrix) stereo calibration of ``rig`` built from the exact projections of
+    the standard dot target at every stage plane (what a perfect dot detector would measure).
+
+    For tests and benchmarks of the reconstruction that should not depend on the dot
+    detector; the product path renders the planes (scene "dot-planes") and detects the dots
+    (``core.calib.preset_stereo.calibrate_preset_stereo``).
+    """
+    from core.calib.dots import PlaneDots
+    from core.calib.preset_stereo import PresetStereoCalibration
+    from core.sim.dot_planes import DotPlanesScene
+
+    rig = rig or default_rig()
+    scene = DotPlanesScene(rig=rig, first_mm=first_mm, step_mm=step_mm, n_planes=n_planes, noise=False)
+    left, right = [], []
+    for p in range(n_planes):
+        tr = scene.truth(p)
+        for side, out in (("left", left), ("right", right)):
+            d = np.asarray(tr[f"dots_{side}"], float).reshape(-1, 4)
+            out.append(PlaneDots(d[:, :2].astype(int), d[:, 2:4]))
+    return PresetStereoCalibration.from_planes(
+        list(scene.planes_y_mm), left, right, scene.target.pitch_mm, rig.left.size,
+        {"left": rig.left.camera_id, "right": rig.right.camera_id},
+        {"source": "ideal projections of the dot target (simulation)", "rig": rig.name})

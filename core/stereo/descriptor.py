@@ -66,8 +66,11 @@ def surf64(
     sigma_px: np.ndarray,
     level_ratio: float = 1.3,
     ii: np.ndarray | None = None,
+    weight_sigma: float = 3.3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Upright SURF 64-d descriptors at keypoints ``uv_px`` (N, 2) of scale ``sigma_px`` (N,).
+
+    ``weight_sigma``: sigma of the Gaussian window in units of the keypoint scale (SURF: 3.3).
 
     Returns (descriptors (N, 64) float32, valid (N,) bool); a keypoint is invalid when its
     20 sigma window leaves the image (its row is zero).
@@ -88,7 +91,7 @@ def surf64(
     cen = np.array([-7.5, -2.5, 2.5, 7.5])
     cy, cx = np.meshgrid(cen, cen, indexing="ij")
     cx, cy = cx.ravel(), cy.ravel()                     # (16,) in sigma units, row-major (y, x)
-    wgt = np.exp(-(cx**2 + cy**2) / (2 * 3.3**2))       # Gaussian at each sub-region centre
+    wgt = np.exp(-(cx**2 + cy**2) / (2 * weight_sigma**2))  # Gaussian at each sub-region centre
     for L in np.unique(lvl):
         sel = np.flatnonzero(lvl == L)
         s = float(sig[L])
@@ -117,7 +120,7 @@ def surf64(
             parts.append(sums * wgt[None, :])
         d = np.stack(parts, axis=-1).reshape(len(sel), 64)          # per sub-region: dx, dy, |dx|, |dy|
         norm = np.linalg.norm(d, axis=1, keepdims=True)
-        good = norm[:, 0] > 1e-12
+        good = norm[:, 0] > 1e-6
         d[good] /= norm[good]
         out[sel] = d.astype(np.float32)
         valid[sel] = good

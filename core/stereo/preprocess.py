@@ -41,6 +41,7 @@ class Preprocessed:
         roi: (x, y, w, h) px of the region of interest.
         pool_contour: (K, 2) px outer contour of the bright pool region (may be empty).
         bright_fraction: fraction of the image in the bright pool region.
+        pool_region: HxW bool, the bright pool region (with the arc).
     """
 
     grey: np.ndarray
@@ -50,6 +51,7 @@ class Preprocessed:
     roi: tuple[int, int, int, int]
     pool_contour: np.ndarray
     bright_fraction: float
+    pool_region: np.ndarray | None = None
 
 
 def to_bgr8(image: np.ndarray, what: str = "image") -> np.ndarray:
@@ -100,8 +102,12 @@ def preprocess(
     else:
         glare = sat
     # 1. grey-level transformation (stretch on unsaturated pixels, gamma)
-    vals = grey0[~sat] if (~sat).any() else grey0.ravel()
-    lo, hi = np.percentile(vals, [1.0, 99.5]) if vals.size else (0.0, 255.0)
+    hist = np.bincount(grey0[~sat].ravel(), minlength=256).astype(float)
+    if hist.sum() == 0:
+        hist = np.bincount(grey0.ravel(), minlength=256).astype(float)
+    cdf = np.cumsum(hist) / max(hist.sum(), 1.0)
+    lo = float(np.searchsorted(cdf, 0.01))
+    hi = float(np.searchsorted(cdf, 0.995))
     if hi - lo < 1.0:
         hi = lo + 1.0
     lut = np.clip((np.arange(256, dtype=np.float32) - lo) / (hi - lo), 0, 1) ** gamma * 255.0
@@ -110,13 +116,24 @@ def preprocess(
     grey = cv2.medianBlur(grey, 3)
     grey = cv2.GaussianBlur(grey, (0, 0), 0.6)
     # 4. pool region (Otsu on a blurred copy), its contour and the ROI
+    # Otsu on the unsaturated pixels only (the arc would otherwise take the threshold); the
+    # glare itself belongs to the bright region (the arc stands on the pool).
     blur = cv2.GaussianBlur(grey0, (0, 0), 3.0)
-    thr, bright = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    unsat = blur[~glare]
+    if unsat.size >= 16:
+        thr, _ = cv2.threshold(np.ascontiguousarray(unsat.reshape(1, -1)), 0, 255,
+                               cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    else:
+        thr = 127.0
+    bright = (((blur > thr) | glare).astype(np.uint8)) * 255
+    bright = cv2.morphologyEx(bright, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
     contour = np.zeros((0, 2))
+    region = np.zeros((h, w), np.uint8)
     if n > 1:
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         region = (lab == best).astype(np.uint8) * 255
+        region = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((9, 9), np.uint8))
         x, y, bw, bh = (int(v) for v in stats[best, :4])
         frac = float(stats[best, cv2.CC_STAT_AREA]) / (h * w)
         edges = cv2.Canny(region, 50, 150)
@@ -134,4 +151,4 @@ def preprocess(
     x0, y0, rw, rh = roi
     mask[y0:y0 + rh, x0:x0 + rw] = 255
     mask[glare] = 0
-    return Preprocessed(grey, bgr, glare, mask, roi, contour, frac)
+    return Preprocessed(grey, bgr, glare, mask, roi, contour, frac, region > 0)

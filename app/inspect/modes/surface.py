@@ -1,0 +1,434 @@
+"""Inspect mode "surface": weld-surface roughness during a pass and in review.
+
+What the technician sees (issue 8): the scan in a 3-D view coloured by local coarseness (the DTC
+S_best of each pixel, once its segment is evaluated; grey before, and outside the evaluated bead
+crown), repaired stripe points in their own colour (red, as in paper 001 Fig. 11), and a plot
+along the weld of Sa and DTC per segment with the grade. A segment's figures appear as soon as
+the segment is scanned (plus the datum's 0.6 mm of look-ahead).
+
+Sources of profiles:
+- "Simulated pass": a graded weld bead (smooth -> rough -> very rough, ``core.sim.specimens``)
+  with stripe loss from ambient light and glints, scanned at ``SIM_SPEED_MM_S``; lost points are
+  repaired by the chosen method before the roughness analysis;
+- "Live source": the active source's frames; a frame's 3-D points (``meta["scan_points_mm"]``,
+  else the simulator's ``truth.profile_work_mm``) are resampled onto a fixed x grid, one row per
+  frame. The profile pitch along the weld must be fine enough for the cut-off (5 rows per
+  cut-off), else the page says so and shows the scan only;
+- "Open height map...": a whole map file (.npy/.csv/.x3p), analysed segment by segment.
+
+Heavy work (simulation, repair, segment figures) runs in a worker (``app.workers.run_task``), one
+task at a time; the GUI thread only paints.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from PySide6.QtCore import Qt, QTimer
+from PySide6.QtWidgets import (QComboBox, QFileDialog, QHBoxLayout, QLabel, QPushButton, QSplitter, QVBoxLayout,
+                               QWidget)
+
+from app.registry import InspectMode
+from widgets.scene3d import Scene3D
+from widgets.segment_plot import SegmentPlot
+
+SIM_SPEED_MM_S = 10.0
+TICK_MS = 100
+SCENE_UPDATE_MS = 250
+REPAIRED_COLOUR = "#ff3030"
+PENDING_COLOUR = "#8a949e"
+DISPLAY_STRIDE = 2
+
+
+def _grading():
+    from core.errors import WeldscopeError
+    from core.surface.grading_file import load_grading
+
+    try:
+        return load_grading()
+    except WeldscopeError:
+        return None
+
+
+class PassModel:
+    """State of one pass: rows so far, their repair status, the coarseness map and segment figures.
+
+    Pure numpy (testable without Qt). ``process(rows, intensity, usable)`` repairs and analyses a
+    chunk of profiles and returns the newly completed segments.
+    """
+
+    def __init__(self, x_mm: np.ndarray, dy_mm: float, method: str = "model", grading=None,
+                 segment_mm: float = 5.0, cutoff_mm: float = 0.8, geometry=None) -> None:
+        from core.laser.repair import RepairGeometry
+        from core.surface.segments import SegmentAnalyzer
+
+        self.x_mm = np.asarray(x_mm, float)
+        self.dy = float(dy_mm)
+        self.method = method
+        self.grading = grading
+        self.geometry = geometry or RepairGeometry()
+        self.analyzer = SegmentAnalyzer(self.x_mm, dy_mm, segment_mm, cutoff_mm, "auto", grading=grading)
+        self.z_rows: list[np.ndarray] = []
+        self.status_rows: list[np.ndarray] = []
+        self.coarseness: list[np.ndarray] = []
+        self.segments: list = []
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.z_rows)
+
+    def process(self, z: np.ndarray, intensity: np.ndarray | None = None, usable: np.ndarray | None = None) -> list:
+        from core.laser.repair import LOST, MEASURED, repair_profile, repair_profile_mmo
+
+        z = np.atleast_2d(np.asarray(z, float))
+        out_z = np.empty_like(z)
+        out_s = np.empty(z.shape, np.int8)
+        for i in range(z.shape[0]):
+            if self.method == "model" and intensity is not None:
+                r = repair_profile(self.x_mm, z[i], intensity[i], usable=None if usable is None else usable[i],
+                                   geometry=self.geometry)
+                out_z[i], out_s[i] = r.z_mm, r.status
+            elif self.method == "mmo":
+                r = repair_profile_mmo(self.x_mm, z[i])
+                out_z[i], out_s[i] = r.z_mm, r.status
+            else:
+                out_z[i] = z[i]
+                out_s[i] = np.where(np.isfinite(z[i]), MEASURED, LOST)
+        self.z_rows.extend(out_z)
+        self.status_rows.extend(out_s)
+        self.coarseness.extend(np.full(z.shape, np.nan))
+        new = self.analyzer.add_rows(out_z)
+        self._place(new)
+        return new
+
+    def finish(self) -> list:
+        new = self.analyzer.finish()
+        self._place(new)
+        return new
+
+    def _place(self, segs: list) -> None:
+        for f in segs:
+            self.segments.append(f)
+            if f.s_best is None:
+                continue
+            r0, r1 = f.rows
+            c0, c1 = f.cols
+            for k, r in enumerate(range(r0, r1)):
+                self.coarseness[r][c0:c1] = f.s_best[k]
+
+    def display_points(self, stride: int = DISPLAY_STRIDE) -> dict[str, np.ndarray]:
+        """Points for the view: graded (xyz + S_best), pending (xyz) and repaired (xyz)."""
+        from core.laser.repair import REPAIRED
+
+        if not self.z_rows:
+            e = np.zeros((0, 3))
+            return {"graded": e, "graded_s": np.zeros(0), "pending": e, "repaired": e}
+        Z = np.array(self.z_rows[::stride])[:, ::stride]
+        S = np.array(self.status_rows[::stride])[:, ::stride]
+        C = np.array(self.coarseness[::stride])[:, ::stride]
+        ys = (np.arange(0, self.n_rows, stride) * self.dy)[:, None] * np.ones((1, Z.shape[1]))
+        xs = np.ones((Z.shape[0], 1)) * self.x_mm[::stride][None, :]
+        ok = np.isfinite(Z)
+        rep = ok & (S == REPAIRED)
+        graded = ok & ~rep & np.isfinite(C)
+        pending = ok & ~rep & ~np.isfinite(C)
+
+        def pts(m: np.ndarray) -> np.ndarray:
+            return np.column_stack([xs[m], ys[m], Z[m]])
+
+        return {"graded": pts(graded), "graded_s": C[graded], "pending": pts(pending), "repaired": pts(rep)}
+
+
+def _simulate_pass(seed: int = 0):
+    from core.sim.specimens import bead_scan
+
+    return bead_scan(seed=seed)
+
+
+class SurfacePage(QWidget):
+    def __init__(self, context: Any, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.context = context
+        self.grading = _grading()
+        self.model: PassModel | None = None
+        self.scan = None
+        self._fed = 0
+        self._busy = False
+        self._pending: list[tuple] = []
+        self._live = False
+        self._live_grid: np.ndarray | None = None
+        self._live_last_y: float | None = None
+        self._dirty = False
+        self._seed = 0
+
+        lay = QVBoxLayout(self)
+        bar = QHBoxLayout()
+        self.source_box = QComboBox()
+        self.source_box.addItems(["Simulated pass (graded bead)", "Live source"])
+        self.method_box = QComboBox()
+        self.method_box.addItems(["model", "mmo", "none"])
+        self.method_box.setToolTip("How lost stripe points are repaired before the roughness analysis")
+        self.start_button = QPushButton("\u25b6  Start pass")
+        self.stop_button = QPushButton("\u25a0  Stop")
+        self.open_button = QPushButton("Open height map\u2026")
+        self.status = QLabel("Ready.")
+        for w in (QLabel("Profiles:"), self.source_box, QLabel("Repair:"), self.method_box, self.start_button,
+                  self.stop_button, self.open_button):
+            bar.addWidget(w)
+        bar.addStretch(1)
+        lay.addLayout(bar)
+        split = QSplitter(Qt.Orientation.Horizontal)
+        self.scene = Scene3D()
+        labels = self.grading.labels if self.grading is not None else ["smooth", "rough", "very rough"]
+        self.plot = SegmentPlot(labels)
+        if self.grading is not None:
+            self.plot.set_thresholds(self.grading.primary.thresholds)
+        split.addWidget(self.scene)
+        split.addWidget(self.plot)
+        split.setSizes([700, 500])
+        lay.addWidget(split, 1)
+        self.legend = QLabel(f'<span style="color:{REPAIRED_COLOUR}">&#9679;</span> repaired stripe points &nbsp; '
+                             f'<span style="color:{PENDING_COLOUR}">&#9679;</span> not yet graded / outside the crown '
+                             '&nbsp; colour: local coarseness S_best (px)')
+        lay.addWidget(self.legend)
+        lay.addWidget(self.status)
+
+        self.timer = QTimer(self)
+        self.timer.setInterval(TICK_MS)
+        self.timer.timeout.connect(self._tick)
+        self.scene_timer = QTimer(self)
+        self.scene_timer.setInterval(SCENE_UPDATE_MS)
+        self.scene_timer.timeout.connect(self._update_scene)
+        self.scene_timer.start()
+        self.start_button.clicked.connect(self.start_pass)
+        self.stop_button.clicked.connect(self.stop_pass)
+        self.open_button.clicked.connect(self._open_map_dialog)
+        context.frame_arrived.connect(self.on_frame)
+        self.stop_button.setEnabled(False)
+
+    # ---------------------------------------------------------------- pass control
+    def start_pass(self) -> None:
+        self.stop_pass()
+        self.plot.clear()
+        self._pending, self._fed = [], 0
+        self.model = None
+        self.scan = None
+        self._dirty = True
+        self.start_button.setEnabled(False)
+        self.stop_button.setEnabled(True)
+        if self.source_box.currentIndex() == 1:
+            self._live = True
+            self._live_grid = None
+            self._live_last_y = None
+            self.status.setText("Waiting for frames from the live source\u2026")
+            return
+        from app.workers import run_task
+
+        self.status.setText("Simulating a graded weld pass with stripe loss\u2026")
+        self._seed += 1
+        self._busy = True
+        run_task(self, _simulate_pass, self._seed, on_done=self._on_simulated, on_error=self._on_error)
+
+    def stop_pass(self) -> None:
+        self.timer.stop()
+        self._live = False
+        self.start_button.setEnabled(True)
+        self.stop_button.setEnabled(False)
+
+    def _on_simulated(self, scan) -> None:
+        from core.laser.repair import RepairGeometry
+
+        self._busy = False
+        if not self.stop_button.isEnabled():
+            return
+        self.scan = scan
+        dy = float(np.median(np.diff(scan.y_mm)))
+        self.model = PassModel(scan.x_mm, dy, self.method_box.currentText(), self.grading,
+                               geometry=RepairGeometry(**dataclasses.asdict(scan.geometry)))
+        self.rows_per_tick = max(1, int(round(SIM_SPEED_MM_S * TICK_MS / 1000.0 / dy)))
+        self.status.setText(f"Scanning at {SIM_SPEED_MM_S:g} mm/s: {scan.z_mm.shape[0]} profiles, "
+                            f"{100 * np.isnan(scan.z_mm).mean():.0f} % of the stripe lost")
+        self.timer.start()
+
+    def _tick(self) -> None:
+        if self.scan is None or self.model is None:
+            return
+        n = self.scan.z_mm.shape[0]
+        a, b = self._fed, min(self._fed + self.rows_per_tick, n)
+        if a < b:
+            self._queue(self.scan.z_mm[a:b], self.scan.intensity[a:b], ~self.scan.saturated[a:b])
+            self._fed = b
+        if b >= n:
+            self.timer.stop()
+            self._queue(None, None, None)   # finish marker
+
+    # ---------------------------------------------------------------- processing
+    def _queue(self, z, intensity, usable) -> None:
+        self._pending.append((z, intensity, usable))
+        self._kick()
+
+    def _kick(self) -> None:
+        if self._busy or not self._pending or self.model is None:
+            return
+        from app.workers import run_task
+
+        chunk, self._pending = self._pending, []
+        finish = any(c[0] is None for c in chunk)
+        parts = [c for c in chunk if c[0] is not None]
+        self._busy = True
+        run_task(self, _process_chunks, self.model, parts, finish, on_done=self._on_processed, on_error=self._on_error)
+
+    def _on_processed(self, new_segments: list) -> None:
+        self._busy = False
+        for f in new_segments:
+            self.plot.add_segment(f.y0_mm, f.y1_mm, f.Sa_um, f.dtc, f.grade)
+        if new_segments:
+            f = new_segments[-1]
+            self.status.setText(f"Segment {f.index + 1} ({f.y0_mm:.1f}-{f.y1_mm:.1f} mm): Sa {f.Sa_um:.1f} um, "
+                                f"DTC {f.dtc:.0f}, grade {f.grade or 'not graded'}")
+        self._dirty = True
+        if self.model is not None and self.scan is not None and self._fed >= self.scan.z_mm.shape[0] and not self._pending:
+            n_seg = len(self.model.segments)
+            if n_seg and not self.timer.isActive():
+                self.stop_button.setEnabled(False)
+                self.start_button.setEnabled(True)
+        self._kick()
+
+    def _on_error(self, exc: BaseException, tb: str = "") -> None:
+        self._busy = False
+        self.stop_pass()
+        self.status.setText(f"Error: {exc}")
+
+    # ---------------------------------------------------------------- live frames
+    def on_frame(self, frame: Any) -> None:
+        if not self._live or not self.isVisible():
+            return
+        meta = frame.meta or {}
+        pts = meta.get("scan_points_mm")
+        if pts is None:
+            pts = (meta.get("truth") or {}).get("profile_work_mm")
+        if pts is None:
+            return
+        pts = np.asarray(pts, float).reshape(-1, 3)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts) < 10:
+            return
+        y = float(meta.get("encoder_mm", np.median(pts[:, 1])))
+        if self._live_grid is None:
+            lo, hi = np.percentile(pts[:, 0], [1, 99])
+            self._live_grid = np.arange(lo, hi, 0.05)
+        if self._live_last_y is not None and y <= self._live_last_y:
+            return
+        if self.model is None:
+            if self._live_last_y is None:
+                self._live_last_y = y
+                self._live_first = pts
+                return
+            dy = y - self._live_last_y
+            self.model = PassModel(self._live_grid, dy, "none", self.grading)
+            if 0.8 / dy < 5:
+                self.status.setText(f"Live profiles are {dy:.2f} mm apart along the weld; the 0.8 mm cut-off needs "
+                                    f"at most 0.16 mm. Showing the scan only (slow down or raise the frame rate).")
+            self._queue(self._resample(self._live_first)[None, :], None, None)
+        self._live_last_y = y
+        self._queue(self._resample(pts)[None, :], None, None)
+
+    def _resample(self, pts: np.ndarray) -> np.ndarray:
+        o = np.argsort(pts[:, 0])
+        x, z = pts[o, 0], pts[o, 2]
+        row = np.interp(self._live_grid, x, z, left=np.nan, right=np.nan)
+        gap = np.interp(self._live_grid, x[1:], np.diff(x)) > 0.5
+        row[gap] = np.nan
+        return row
+
+    # ---------------------------------------------------------------- files
+    def _open_map_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open height map", str(self.context.data_dir),
+                                              "Height maps (*.npy *.csv *.x3p)")
+        if path:
+            self.open_map(path)
+
+    def open_map(self, path: str, spacing_mm: float | None = None) -> None:
+        """Analyse a height map file segment by segment (worker)."""
+        from app.workers import run_task
+
+        self.stop_pass()
+        self.plot.clear()
+        self.status.setText(f"Analysing {path}\u2026")
+        self._busy = True
+        run_task(self, _analyse_file, path, spacing_mm, self.grading, on_done=self._on_file, on_error=self._on_error)
+
+    def _on_file(self, model: "PassModel") -> None:
+        self._busy = False
+        self.model = model
+        self.scan = None
+        for f in model.segments:
+            self.plot.add_segment(f.y0_mm, f.y1_mm, f.Sa_um, f.dtc, f.grade)
+        self.status.setText(f"{len(model.segments)} segments analysed.")
+        self._dirty = True
+
+    # ---------------------------------------------------------------- 3-D view
+    def _update_scene(self) -> None:
+        if not self._dirty or self.model is None or not self.isVisible() or self.scene.closed:
+            return
+        self._dirty = False
+        d = self.model.display_points()
+        first = not self.scene.names()
+        if len(d["graded"]):
+            self.scene.set_points("graded", d["graded"], scalars=d["graded_s"], point_size=3, cmap="plasma",
+                                  clim=(0, 4 * (self.grading.dtc_lmax if self.grading else 5)))
+        else:
+            self.scene.remove("graded")
+        self.scene.set_points("pending", d["pending"], color=PENDING_COLOUR, point_size=2)
+        self.scene.set_points("repaired", d["repaired"], color=REPAIRED_COLOUR, point_size=4)
+        if first and self.scene.names():
+            self._oblique_view()
+
+    def _oblique_view(self) -> None:
+        d = self.model.display_points() if self.model else None
+        if d is None:
+            return
+        allp = np.concatenate([d["graded"], d["pending"], d["repaired"]])
+        if not len(allp):
+            return
+        c = allp.mean(axis=0)
+        self.scene.set_view(c + np.array([-25.0, -35.0, 30.0]), c)
+
+    def shutdown(self) -> None:
+        self.timer.stop()
+        self.scene_timer.stop()
+        self._live = False
+
+    def closeEvent(self, event) -> None:  # noqa: N802
+        self.shutdown()
+        super().closeEvent(event)
+
+
+def _process_chunks(model: PassModel, parts: list, finish: bool) -> list:
+    """Worker: repair + analyse the queued chunks in order (one task at a time per model)."""
+    new = []
+    for z, inten, usable in parts:
+        new += model.process(z, inten, usable)
+    if finish:
+        new += model.finish()
+    return new
+
+
+def _analyse_file(path: str, spacing_mm: float | None, grading) -> PassModel:
+    from core.io.heightmap_files import read_heightmap
+
+    hm = read_heightmap(path, spacing_mm)
+    model = PassModel(hm.x_mm, hm.dy_mm, "none", grading)
+    model.process(hm.z_mm)
+    model.finish()
+    return model
+
+
+def _factory(context: Any) -> QWidget:
+    return SurfacePage(context)
+
+
+MODE = InspectMode(key="surface", title="Surface", order=30, factory=_factory,
+                   description="Weld-surface roughness: coarseness-coloured scan, repaired stripe data, Sa and DTC "
+                               "per segment with the grade.")

@@ -1,0 +1,224 @@
+"""Printable targets at exact scale: PDF (reportlab) and SVG, with a 100 mm scale bar and a label.
+
+The page holds the pattern with its white margin, a label naming the spec (so the printout
+says what it is), the board axes, and a 100 mm scale bar with 10 mm ticks: measure it after
+printing; if it is not 100 mm the printer scaled the page and the square size is wrong.
+
+Geometry is built once as primitives in page millimetres (origin top-left, y down) and written
+by either back end, so the PDF and the SVG are the same drawing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from calibration_targets.spec import TargetSpec
+from core.errors import InputError
+from core.io.atomic import write_bytes_atomic, write_text_atomic
+
+PAGES_MM = {"A4": (210.0, 297.0), "A3": (297.0, 420.0), "A2": (420.0, 594.0), "letter": (215.9, 279.4)}
+PAGE_MARGIN_MM = 6.0     # unprintable border of ordinary printers
+LABEL_MM = 16.0          # room under the pattern for the label and the scale bar
+SCALE_BAR_MM = 100.0
+
+
+@dataclass
+class Prim:
+    """A drawing primitive in page mm (y down): rect (x, y, w, h), circle (cx, cy, r),
+    line (x0, y0, x1, y1, width), text (x, y, size, string)."""
+
+    kind: str
+    a: tuple
+    grey: float = 0.0   # 0 black .. 1 white
+
+
+def _pattern_prims(spec: TargetSpec, ox: float, oy: float) -> list[Prim]:
+    """Black parts of the pattern; (ox, oy) = page position of the board-frame origin."""
+    prims: list[Prim] = []
+    if spec.kind in ("chessboard", "charuco"):
+        s = spec.square_mm
+        sx, sy = spec.squares
+        for j in range(sy):
+            for i in range(sx):
+                # Board-frame square index (i-1, j-1): black when the sum is even (top-left black).
+                if ((i - 1) + (j - 1)) % 2 == 0:
+                    prims.append(Prim("rect", (ox + (i - 1) * s, oy + (j - 1) * s, s, s)))
+        if spec.kind == "charuco":
+            prims += _marker_prims(spec, ox, oy)
+    else:
+        r = spec.dot_diameter_mm / 2
+        for x, y, _ in spec.object_points():
+            prims.append(Prim("circle", (ox + x, oy + y, r)))
+    return prims
+
+
+def _marker_prims(spec: TargetSpec, ox: float, oy: float) -> list[Prim]:
+    board = spec.charuco_board()
+    dictionary = spec.aruco_dictionary()
+    cells = dictionary.markerSize + 2
+    m = spec.marker_mm
+    cell = m / cells
+    s = spec.square_mm
+    prims = []
+    for mid, corners in zip(np.asarray(board.getIds()).ravel(), board.getObjPoints()):
+        c = np.asarray(corners, float).reshape(4, 3)
+        x0, y0 = c[:, 0].min() - s, c[:, 1].min() - s  # OpenCV frame -> ours (one square)
+        bits = cv2.aruco.generateImageMarker(dictionary, int(mid), cells, borderBits=1)
+        for r in range(cells):
+            c0 = None
+            for q in range(cells + 1):  # merge runs of black cells along the row
+                black = q < cells and bits[r, q] < 128
+                if black and c0 is None:
+                    c0 = q
+                elif not black and c0 is not None:
+                    prims.append(Prim("rect", (ox + x0 + c0 * cell, oy + y0 + r * cell, (q - c0) * cell, cell)))
+                    c0 = None
+    return prims
+
+
+def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[tuple[float, float], list[Prim]]:
+    """Page size (w, h) mm and the primitives of the printable target."""
+    sx0, sy0, sx1, sy1 = spec.sheet_extent_mm()
+    sheet_w, sheet_h = sx1 - sx0, sy1 - sy0
+    need_w = max(sheet_w, SCALE_BAR_MM + 10) + 2 * PAGE_MARGIN_MM
+    need_h = sheet_h + LABEL_MM + 2 * PAGE_MARGIN_MM
+    if page == "auto":
+        pw, ph = need_w, need_h
+    else:
+        if isinstance(page, str):
+            if page not in PAGES_MM:
+                raise InputError(f"Unknown page size '{page}'. Use auto, {', '.join(PAGES_MM)}.")
+            pw, ph = PAGES_MM[page]
+            name = page
+        else:
+            pw, ph = page
+            name = f"{pw:g}x{ph:g} mm"
+        if need_w > need_h and ph > pw:
+            pw, ph = ph, pw  # landscape
+        if need_w > pw or need_h > ph:
+            raise InputError(
+                f"The target needs {need_w:.0f} x {need_h:.0f} mm (pattern, margin, label) but the {name} page is "
+                f"{pw:.0f} x {ph:.0f} mm. Choose a larger page (--page A3), 'auto', or smaller squares/spacing.")
+    ox = (pw - sheet_w) / 2 - sx0
+    oy = PAGE_MARGIN_MM + (ph - need_h) / 2 - sy0
+    prims = _pattern_prims(spec, ox, oy)
+    # Thin grey frame of the sheet (cut line), board axes, label and scale bar.
+    x_sheet, y_sheet = ox + sx0, oy + sy0
+    prims.append(Prim("frame", (x_sheet, y_sheet, sheet_w, sheet_h), 0.7))
+    ax = min(spec.pitch_mm * 1.5, spec.quiet_mm * 2, 20.0)
+    ay = oy + sy0 + spec.quiet_mm * 0.45
+    prims.append(Prim("line", (ox, ay, ox + ax, ay, 0.3), 0.5))
+    prims.append(Prim("text", (ox + ax + 1, ay + 1.0, 2.5, "x"), 0.5))
+    axx = ox + sx0 + spec.quiet_mm * 0.45
+    prims.append(Prim("line", (axx, oy, axx, oy + ax, 0.3), 0.5))
+    prims.append(Prim("text", (axx - 1.0, oy + ax + 3, 2.5, "y"), 0.5))
+    ly = y_sheet + sheet_h + 4.5
+    lx = max(PAGE_MARGIN_MM, x_sheet)
+    prims.append(Prim("text", (lx, ly, 3.2, spec.label())))
+    extra = (spec.description + " - " if spec.description else "") + \
+        "print at 100 % (no 'fit to page'); the bar below must measure 100 mm"
+    prims.append(Prim("text", (lx, ly + 3.6, 2.2, extra), 0.25))
+    by = ly + 8.5
+    prims.append(Prim("line", (lx, by, lx + SCALE_BAR_MM, by, 0.5)))
+    for k in range(11):
+        t = 3.0 if k % 5 == 0 else 1.8
+        prims.append(Prim("line", (lx + 10 * k, by - t, lx + 10 * k, by, 0.3)))
+    prims.append(Prim("text", (lx + SCALE_BAR_MM + 2, by + 1, 3.0, "100 mm")))
+    return (pw, ph), prims
+
+
+# =========================================================================== back ends
+def _svg(page: tuple[float, float], prims: list[Prim]) -> str:
+    pw, ph = page
+
+    def col(g: float) -> str:
+        v = int(round(255 * g))
+        return f"rgb({v},{v},{v})"
+
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{pw:.3f}mm" height="{ph:.3f}mm" '
+        f'viewBox="0 0 {pw:.4f} {ph:.4f}">',
+        f'<rect x="0" y="0" width="{pw:.4f}" height="{ph:.4f}" fill="white"/>',
+        '<g shape-rendering="crispEdges">',
+    ]
+    for p in prims:
+        if p.kind == "rect":
+            x, y, w, h = p.a
+            out.append(f'<rect x="{x:.4f}" y="{y:.4f}" width="{w:.4f}" height="{h:.4f}" fill="{col(p.grey)}"/>')
+    out.append("</g>")
+    for p in prims:
+        if p.kind == "circle":
+            cx, cy, r = p.a
+            out.append(f'<circle cx="{cx:.4f}" cy="{cy:.4f}" r="{r:.4f}" fill="{col(p.grey)}"/>')
+        elif p.kind == "frame":
+            x, y, w, h = p.a
+            out.append(f'<rect x="{x:.4f}" y="{y:.4f}" width="{w:.4f}" height="{h:.4f}" fill="none" '
+                       f'stroke="{col(p.grey)}" stroke-width="0.2"/>')
+        elif p.kind == "line":
+            x0, y0, x1, y1, lw = p.a
+            out.append(f'<line x1="{x0:.4f}" y1="{y0:.4f}" x2="{x1:.4f}" y2="{y1:.4f}" stroke="{col(p.grey)}" '
+                       f'stroke-width="{lw:.3f}"/>')
+        elif p.kind == "text":
+            x, y, size, text = p.a
+            esc = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            out.append(f'<text x="{x:.4f}" y="{y:.4f}" font-family="Helvetica, Arial, sans-serif" '
+                       f'font-size="{size:.2f}" fill="{col(p.grey)}">{esc}</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
+def _pdf(page: tuple[float, float], prims: list[Prim], title: str) -> bytes:
+    import io
+
+    from reportlab.lib.units import mm
+    from reportlab.pdfgen import canvas
+
+    pw, ph = page
+    buf = io.BytesIO()
+    c = canvas.Canvas(buf, pagesize=(pw * mm, ph * mm))
+    c.setTitle(title)
+    c.setAuthor("Weldscope")
+
+    def Y(y: float) -> float:
+        return (ph - y) * mm
+
+    for p in prims:
+        c.setFillGray(p.grey)
+        c.setStrokeGray(p.grey)
+        if p.kind == "rect":
+            x, y, w, h = p.a
+            c.rect(x * mm, Y(y + h), w * mm, h * mm, stroke=0, fill=1)
+        elif p.kind == "circle":
+            cx, cy, r = p.a
+            c.circle(cx * mm, Y(cy), r * mm, stroke=0, fill=1)
+        elif p.kind == "frame":
+            x, y, w, h = p.a
+            c.setLineWidth(0.2 * mm)
+            c.rect(x * mm, Y(y + h), w * mm, h * mm, stroke=1, fill=0)
+        elif p.kind == "line":
+            x0, y0, x1, y1, lw = p.a
+            c.setLineWidth(lw * mm)
+            c.line(x0 * mm, Y(y0), x1 * mm, Y(y1))
+        elif p.kind == "text":
+            x, y, size, text = p.a
+            c.setFont("Helvetica", size * mm)
+            c.drawString(x * mm, Y(y), text)
+    c.showPage()
+    c.save()
+    return buf.getvalue()
+
+
+def render_target(spec: TargetSpec, out: str | Path, page: str | tuple[float, float] = "auto") -> Path:
+    """Write the printable target to ``out`` (.pdf or .svg, chosen by the suffix), atomically."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".pdf", ".svg"):
+        raise InputError(f"Output {out} must end in .pdf or .svg.")
+    size, prims = layout(spec, page)
+    if suffix == ".svg":
+        return write_text_atomic(out, _svg(size, prims))
+    return write_bytes_atomic(out, _pdf(size, prims, spec.label()))

@@ -1,0 +1,220 @@
+"""Virtual robot controller at the far end of the offset link (a pty made by socat, or any port).
+
+It does what the cell's controller would: reads protocol v1 frames (core.link.protocol) in the
+chosen framing, checks every CRC / checksum and the sequence numbers (lost, repeated or out of
+order), acknowledges each frame, and applies valid offsets to the virtual torch:
+
+    correction += gain * dy    (limited to max_step_mm per offset; hold and watchdog frames
+                                keep the correction; heartbeats only prove the link is alive)
+
+With a scene that accepts ``set_torch_correction`` (core.sim.ktig.KtigScene) the simulated cell
+closes the loop: the torch moves onto the seam and the measured deviation converges to zero.
+
+Like the sensor side, it reopens its port when the port disappears and comes back, and it
+counts everything (``stats()``). ``seqs`` optionally keeps every received sequence number (tests).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from core.link.protocol import (ACK_CRC_ERROR, ACK_SEQ_GAP, ACK_UNKNOWN, TYPE_ACK, TYPE_HEARTBEAT, TYPE_OFFSET,
+                                OffsetFrame, StreamDecoder, encode)
+
+
+@dataclass
+class ControllerStats:
+    connected: bool = False
+    frames: int = 0
+    offsets: int = 0
+    valid: int = 0
+    holds: int = 0
+    watchdog: int = 0
+    clamped: int = 0
+    heartbeats: int = 0
+    crc_errors: int = 0
+    bad_frames: int = 0
+    lost: int = 0            #: sequence numbers skipped
+    repeated: int = 0        #: a sequence number seen again / out of order
+    gaps: int = 0            #: number of discontinuities
+    last_seq: int | None = None
+    correction_mm: float = 0.0
+    opens: int = 0
+    last_error: str = ""
+    last_dy_mm: float | None = None
+
+
+def _open_serial(port: str, baud: int):
+    import serial
+
+    return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0.2)
+
+
+class VirtualController:
+    """The controller simulator (see the module docstring).
+
+    Args:
+        port: the far end of the link (e.g. socat's second pty).
+        framing: "binary" or "ascii" (must match the sensor).
+        gain: fraction of each valid deviation applied.
+        max_step_mm: largest correction change per offset.
+        scene: object with ``set_torch_correction(mm)`` (the simulated cell), optional.
+        ack: send an acknowledgement for every frame.
+        keep_seqs: remember every sequence number received (memory grows; tests only).
+        reconnect_s: period of reopen attempts.
+    """
+
+    def __init__(self, port: str, baud: int = 115200, framing: str = "binary", gain: float = 0.5,
+                 max_step_mm: float = 0.3, scene=None, ack: bool = True, keep_seqs: bool = False,
+                 reconnect_s: float = 0.1, opener=None) -> None:
+        self.port, self.baud, self.framing = port, baud, framing
+        self.gain, self.max_step_mm = gain, max_step_mm
+        self.scene = scene
+        self.ack = ack
+        self.seqs: list[int] | None = [] if keep_seqs else None
+        self.reconnect_s = reconnect_s
+        self._opener = opener or _open_serial
+        self._s = ControllerStats()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ser = None
+        self._status = 0
+        self._decoder = StreamDecoder(framing)
+
+    def start(self) -> "VirtualController":
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"virtual-controller {self.port}", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> bool:
+        self._stop.set()
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+            if t.is_alive():
+                return False
+        self._thread = None
+        self._close()
+        return True
+
+    def stats(self) -> ControllerStats:
+        with self._lock:
+            return ControllerStats(**self._s.__dict__)
+
+    @property
+    def correction_mm(self) -> float:
+        with self._lock:
+            return self._s.correction_mm
+
+    # ------------------------------------------------------------------ thread
+    def _close(self) -> None:
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:  # noqa: BLE001
+                pass
+        with self._lock:
+            self._s.connected = False
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if self._ser is None:
+                try:
+                    self._ser = self._opener(self.port, self.baud)
+                    self._decoder = StreamDecoder(self.framing)
+                    with self._lock:
+                        self._s.connected = True
+                        self._s.opens += 1
+                except Exception as exc:  # noqa: BLE001
+                    with self._lock:
+                        self._s.last_error = str(exc)
+                    self._stop.wait(self.reconnect_s)
+                    continue
+            try:
+                data = self._ser.read(4096)
+            except Exception as exc:  # noqa: BLE001 - the port vanished
+                with self._lock:
+                    self._s.last_error = str(exc)
+                self._close()
+                self._stop.wait(self.reconnect_s)
+                continue
+            if not data:
+                continue
+            crc_before = self._decoder.crc_errors
+            frames = self._decoder.feed(data)
+            with self._lock:
+                self._s.crc_errors = self._decoder.crc_errors
+                self._s.bad_frames = self._decoder.bad_frames
+            if self._decoder.crc_errors > crc_before:
+                self._status |= ACK_CRC_ERROR
+            acks = []
+            for f in frames:
+                self._handle(f)
+                if self.ack and f.type != TYPE_ACK:
+                    acks.append(encode(OffsetFrame(TYPE_ACK, f.seq, 0, int(round(self.correction_mm * 1000)), 0, 0,
+                                                   self._status), self.framing))
+                    self._status = 0
+            if acks:
+                try:
+                    self._ser.write(b"".join(acks))
+                except Exception as exc:  # noqa: BLE001
+                    with self._lock:
+                        self._s.last_error = str(exc)
+                    self._close()
+
+    def _handle(self, f: OffsetFrame) -> None:
+        with self._lock:
+            s = self._s
+            s.frames += 1
+            if self.seqs is not None:
+                self.seqs.append(f.seq)
+            if s.last_seq is not None:
+                expected = (s.last_seq + 1) & 0xFFFF
+                if f.seq != expected:
+                    ahead = (f.seq - expected) & 0xFFFF
+                    if ahead < 0x8000:
+                        s.lost += ahead
+                        s.gaps += 1
+                        self._status |= ACK_SEQ_GAP
+                    else:
+                        s.repeated += 1
+                        self._status |= ACK_SEQ_GAP
+            s.last_seq = f.seq
+            if f.type == TYPE_HEARTBEAT:
+                s.heartbeats += 1
+                return
+            if f.type != TYPE_OFFSET:
+                self._status |= ACK_UNKNOWN
+                return
+            s.offsets += 1
+            if f.flags & 0x08:
+                s.watchdog += 1
+            if f.flags & 0x04:
+                s.clamped += 1
+            if not (f.flags & 0x01) or (f.flags & 0x02):
+                s.holds += 1
+                s.last_dy_mm = None
+                return
+            s.valid += 1
+            dy = f.dy_um / 1000.0
+            s.last_dy_mm = dy
+            step = max(-self.max_step_mm, min(self.max_step_mm, self.gain * dy))
+            s.correction_mm += step
+            corr = s.correction_mm
+        if self.scene is not None and hasattr(self.scene, "set_torch_correction"):
+            self.scene.set_torch_correction(corr)
+
+
+def wait_for(predicate, timeout: float = 5.0, period: float = 0.01) -> bool:
+    """Poll ``predicate()`` until true or ``timeout`` s (test and demo helper)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(period)
+    return bool(predicate())

@@ -1,0 +1,376 @@
+"""The whole weld-pool reconstruction of one synchronised pair -> ``PoolResult``.
+
+Stages (paper 002 sections 4-7; each timed in ``PoolResult.stage_seconds``):
+
+1. ``preprocess`` (section 4) of both images; the right image is first **pre-warped** into the
+   left image's frame by the homography of the plate-level reference plane z = ``z_ref_mm``
+   given by the calibration (``core.stereo.triangulate.reference_homography``). The rig's
+   cameras converge by ~29 deg, so without it the pool surface is sheared by ~0.6 between the
+   views and descriptors do not match; after it, a point's two images differ only by its
+   height parallax (``parallax_px_per_mm`` px per mm, along the epipolar direction).
+2. ``detect``: SURF fast-Hessian + KAZE + BRISK in the pool ROI, outside glare (section 5.1-5.3).
+3. ``describe``: 64-d SURF + 6-d colour = 70-d (Eq. 14-18).
+4. ``match``: Euclidean nearest neighbour with the 0.6 ratio test (Eq. 19).
+5. ``ransac``: the pre-processing model (Eq. 20-23) on the pre-warped displacements, then the
+   pre-tested RANSAC (Eq. 24-26) and verification on the raw pixel pairs.
+6. ``triangulate``: inlier pairs through the calibration (the preset lookup of section 3, or the
+   true rig model in tests); pairs outside the calibrated volume, with a consistency residual
+   above ``max_residual_mm`` or outside ``height_range_mm`` are dropped.
+7. ``surface``: LOWESS, pool centre, symmetric completion, mesh, depth / width / length (7.1).
+
+Left and right images are processed in two threads (OpenCV and numpy release the GIL).
+Errors a technician can act on are raised as ``core.errors`` exceptions: images of different
+sizes (InputError), a calibration for another image size or another rig (CompatibilityError),
+a pair without texture or without enough consistent matches (``NoSurfaceError``, an
+InputError: no surface is invented).
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from core.errors import CompatibilityError, InputError
+from core.progress import Progress, report
+from core.stereo.descriptor import colour6, surf64
+from core.stereo.detectors import DETECTOR_NAMES, DetectorConfig, Keypoints, detect
+from core.stereo.matching import Matches, match_ratio
+from core.stereo.preprocess import Preprocessed, preprocess, to_bgr8
+from core.stereo.ransac import MODELS, RansacResult, improved_ransac, opencv_ransac, pretested_ransac
+from core.stereo.surface import PoolSurface, SurfaceConfig, reconstruct_surface
+from core.stereo.triangulate import (
+    PresetTriangulator, Triangulator, parallax_px_per_mm, reference_homography,
+)
+
+
+class NoSurfaceError(InputError):
+    """The pair does not support a reconstruction (no texture, too few consistent matches)."""
+
+
+@dataclass
+class PoolConfig:
+    """Settings of the reconstruction (defaults: the paper's values where it gives them)."""
+
+    detectors: DetectorConfig = field(default_factory=DetectorConfig)
+    colour_mode: str = "std"            #: "std" or "paper" (Eq. 16 as printed), see descriptor.py
+    colour_weight: float = 2.0
+    descriptor_scale: float | None = None  #: None: each keypoint's own scale; else fixed sigma px
+    ratio: float = 0.6                  #: ratio test (paper 0.6)
+    prewarp: bool = True
+    z_ref_mm: float = -0.5              #: reference plane of the pre-warp (mid pool height)
+    dk: float = 0.9                     #: pre-processing slope tolerance (paper 0.9)
+    dd_px: float | None = None          #: length tolerance px (paper 13); None: from height_window_mm
+    height_window_mm: float = 1.6       #: heights kept around the median by the length criterion
+    top_fraction: float = 0.8           #: paper: median of the shortest 80 %
+    min_len_px: float = 3.0             #: shorter displacements pass the slope test
+    preprocess_model: bool = True       #: the pre-processing model of Eq. 20-23
+    model: str = "fundamental"          #: "fundamental" | "affine" | "homography" (paper)
+    ransac: str = "improved"            #: "improved" | "traditional" | "opencv:<METHOD>"
+    threshold_px: float = 1.0           #: verification threshold
+    t_p_px: float = 0.6                 #: pre-test threshold (paper 0.6)
+    n_sample: int | None = None         #: pre-test n (default m + 2)
+    max_iterations: int = 1500          #: paper k' = 1500
+    confidence: float = 0.99
+    max_residual_mm: float = 0.06       #: triangulation consistency gate
+    height_range_mm: tuple[float, float] = (-4.0, 2.0)
+    min_keypoints: int = 30
+    min_matches: int = 12
+    min_points: int = 12
+    min_consistent_fraction: float = 0.5
+    surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+    threads: bool = True
+    seed: int = 0
+
+
+@dataclass
+class PoolResult:
+    """Everything the reconstruction of one pair produced (pixels: raw image px of each camera;
+    world: the calibration's frame, mm)."""
+
+    matches: int
+    inliers: int
+    inlier_rate: float
+    points: int
+    depth_mm: float
+    width_mm: float
+    length_mm: float
+    seconds: float
+    stage_seconds: dict
+    uv_left: np.ndarray            #: (M, 2) putative matches, left px
+    uv_right: np.ndarray           #: (M, 2) putative matches, right px (raw, not pre-warped)
+    inlier_mask: np.ndarray        #: (M,) RANSAC inliers
+    point_mask: np.ndarray         #: (M,) inliers that triangulated consistently (-> xyz)
+    xyz_mm: np.ndarray             #: (points, 3) triangulated inliers
+    residual_mm: np.ndarray        #: (points,) their triangulation residuals
+    surface: PoolSurface | None
+    keypoints: dict                #: counts per image and detector
+    ransac: dict                   #: iterations, pre-test figures, Q size ...
+    mm_per_px: float
+    pool_contour_left: np.ndarray
+    messages: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """The CLI's JSON keys (schema in docs/weld-pool.md)."""
+        return {
+            "matches": int(self.matches),
+            "inliers": int(self.inliers),
+            "inlier_rate": round(float(self.inlier_rate), 4),
+            "points": int(self.points),
+            "depth_mm": _r(self.depth_mm),
+            "width_mm": _r(self.width_mm),
+            "length_mm": _r(self.length_mm),
+            "seconds": round(float(self.seconds), 4),
+        }
+
+
+def _r(v: float, nd: int = 4) -> float | None:
+    return None if v is None or not np.isfinite(v) else round(float(v), nd)
+
+
+@dataclass
+class _Side:
+    pre: Preprocessed
+    kp: Keypoints
+    desc: np.ndarray
+    t_pre: float
+    t_det: float
+    t_desc: float
+
+
+def _process_image(img: np.ndarray, cfg: PoolConfig, what: str) -> _Side:
+    t0 = time.perf_counter()
+    pre = preprocess(img, what=what)
+    t1 = time.perf_counter()
+    kp = detect(pre.grey, pre.feature_mask, pre.roi, cfg.detectors)
+    t2 = time.perf_counter()
+    desc, ok = describe(pre, kp, cfg)
+    kp = kp.select(np.flatnonzero(ok))
+    desc = desc[ok]
+    t3 = time.perf_counter()
+    return _Side(pre, kp, desc, t1 - t0, t2 - t1, t3 - t2)
+
+
+def describe(pre: Preprocessed, kp: Keypoints, cfg: PoolConfig) -> tuple[np.ndarray, np.ndarray]:
+    """70-d descriptors (Eq. 18) of the keypoints, computed on the ROI crop grown by the
+    descriptor window; returns (N, 70) float32 and the valid mask."""
+    h, w = pre.grey.shape
+    x0, y0, rw, rh = pre.roi
+    pad = 48
+    a0, b0 = max(0, x0 - pad), max(0, y0 - pad)
+    a1, b1 = min(w, x0 + rw + pad), min(h, y0 + rh + pad)
+    crop = np.ascontiguousarray(pre.grey[b0:b1, a0:a1])
+    sig = kp.sigma_px if cfg.descriptor_scale is None else np.full(len(kp), float(cfg.descriptor_scale))
+    d64, ok = surf64(crop, kp.uv_px - [a0, b0], sig)
+    c6 = colour6(pre.colour, kp.uv_px, cfg.colour_mode) * np.float32(cfg.colour_weight)
+    return np.hstack([d64, c6]).astype(np.float32), ok
+
+
+def _warp_right(right: np.ndarray, H: np.ndarray) -> np.ndarray:
+    h, w = right.shape[:2]
+    return cv2.warpPerspective(right, H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def _apply_H(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    if len(uv) == 0:
+        return np.zeros((0, 2))
+    return cv2.perspectiveTransform(np.asarray(uv, np.float64).reshape(-1, 1, 2), H).reshape(-1, 2)
+
+
+class PoolReconstructor:
+    """Reconstruct pool surfaces for one calibration (caches the pre-warp homography).
+
+        rec = PoolReconstructor(PresetTriangulator(PresetStereoCalibration.load(path)))
+        result = rec.reconstruct(left_bgr, right_bgr)
+    """
+
+    def __init__(self, triangulator: Triangulator, config: PoolConfig | None = None) -> None:
+        self.tri = triangulator
+        self.cfg = config or PoolConfig()
+        if self.cfg.model not in MODELS:
+            raise InputError(f"Unknown RANSAC model '{self.cfg.model}'; use one of {', '.join(MODELS)}.")
+        self.H = reference_homography(triangulator, self.cfg.z_ref_mm) if self.cfg.prewarp else np.eye(3)
+        if self.cfg.prewarp:
+            self.sens_px_per_mm, self.epi_dir = parallax_px_per_mm(triangulator, self.H, self.cfg.z_ref_mm)
+        else:
+            self.sens_px_per_mm, self.epi_dir = float("nan"), np.array([1.0, 0.0])
+        self._pool = ThreadPoolExecutor(max_workers=2) if self.cfg.threads else None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    @property
+    def dd_px(self) -> float:
+        """Length tolerance of the pre-processing model (px)."""
+        if self.cfg.dd_px is not None:
+            return float(self.cfg.dd_px)
+        if np.isfinite(self.sens_px_per_mm):
+            return float(max(13.0, self.cfg.height_window_mm * self.sens_px_per_mm))
+        return 13.0
+
+    # ------------------------------------------------------------------ the pair
+    def reconstruct(self, left: np.ndarray, right: np.ndarray, progress: Progress | None = None,
+                    names: tuple[str, str] = ("left image", "right image")) -> PoolResult:
+        """Reconstruct the pool from one synchronised pair (BGR or grey, uint8/uint16)."""
+        cfg = self.cfg
+        t_start = time.perf_counter()
+        st: dict[str, float] = {}
+        left = np.asarray(left)
+        right = np.asarray(right)
+        if left.ndim < 2 or right.ndim < 2:
+            raise InputError(f"The {names[0]} or the {names[1]} is not an image.")
+        if left.shape[:2] != right.shape[:2]:
+            raise InputError(
+                f"The {names[0]} is {left.shape[1]}x{left.shape[0]} px but the {names[1]} is "
+                f"{right.shape[1]}x{right.shape[0]} px; a synchronised pair comes from two cameras "
+                "at the same resolution. Check that the files belong together.")
+        size = (left.shape[1], left.shape[0])
+        if tuple(self.tri.image_size) != size:
+            raise CompatibilityError(
+                f"The images are {size[0]}x{size[1]} px but the stereo calibration '{self.tri.name}' was "
+                f"made for {self.tri.image_size[0]}x{self.tri.image_size[1]} px. Use the calibration of "
+                "these cameras at this resolution (same region of interest), or recalibrate.")
+        report(progress, 0.0, "pre-processing")
+        t = time.perf_counter()
+        left8 = to_bgr8(left, names[0])
+        right8 = to_bgr8(right, names[1])
+        right_w = _warp_right(right8, self.H) if cfg.prewarp else right8
+        st["warp"] = time.perf_counter() - t
+        if self._pool is not None:
+            fl = self._pool.submit(_process_image, left8, cfg, names[0])
+            fr = self._pool.submit(_process_image, right_w, cfg, names[1])
+            L, R = fl.result(), fr.result()
+        else:
+            L = _process_image(left8, cfg, names[0])
+            R = _process_image(right_w, cfg, names[1])
+        # per-image stages ran concurrently: report their wall share (max of the two sides)
+        st["preprocess"] = max(L.t_pre, R.t_pre)
+        st["detect"] = max(L.t_det, R.t_det)
+        st["describe"] = max(L.t_desc, R.t_desc)
+        kcounts = {"left": {**L.kp.counts, "described": len(L.kp)}, "right": {**R.kp.counts, "described": len(R.kp)}}
+        for side, S, nm in (("left", L, names[0]), ("right", R, names[1])):
+            if len(S.kp) < cfg.min_keypoints:
+                raise NoSurfaceError(
+                    f"Only {len(S.kp)} features were found in the {nm} (at least {cfg.min_keypoints} are "
+                    "needed): the pair shows no usable texture (no oxide particles or pool edge visible, "
+                    "over- or under-exposed, or the arc hides the pool). No surface was reconstructed.")
+        report(progress, 0.5, "matching")
+        t = time.perf_counter()
+        m = match_ratio(L.desc, R.desc, cfg.ratio)
+        st["match"] = time.perf_counter() - t
+        uv_l = L.kp.uv_px[m.left]
+        uv_rw = R.kp.uv_px[m.right]                   # pre-warped right frame
+        uv_r = _apply_H(self.H, uv_rw) if cfg.prewarp else uv_rw
+        n_m = len(m)
+        if n_m < cfg.min_matches:
+            hint = (" or the calibration belongs to another rig (the pre-warp then misaligns the images)"
+                    if cfg.prewarp else "")
+            raise NoSurfaceError(
+                f"Only {n_m} feature matches between the {names[0]} and the {names[1]} (at least "
+                f"{cfg.min_matches} are needed): the images show different scenes, too little texture{hint}. "
+                "No surface was reconstructed.")
+        report(progress, 0.6, "eliminating mismatches")
+        t = time.perf_counter()
+        rr = self._ransac(uv_l, uv_r, uv_rw, m)
+        st["ransac"] = time.perf_counter() - t
+        inl = rr.inliers
+        report(progress, 0.75, "triangulating")
+        t = time.perf_counter()
+        tr = self.tri.triangulate(uv_l[inl], uv_r[inl])
+        z = tr.xyz[:, 2]
+        with np.errstate(invalid="ignore"):
+            ok = tr.valid & (tr.residual_mm <= cfg.max_residual_mm) & (z >= cfg.height_range_mm[0]) & (z <= cfg.height_range_mm[1])
+        st["triangulate"] = time.perf_counter() - t
+        point_mask = np.zeros(n_m, bool)
+        point_mask[np.flatnonzero(inl)[ok]] = True
+        xyz = tr.xyz[ok]
+        res = tr.residual_mm[ok]
+        n_inl = int(inl.sum())
+        messages: list[str] = []
+        if n_inl >= cfg.min_points and ok.sum() < cfg.min_consistent_fraction * n_inl:
+            med = float(np.nanmedian(tr.residual_mm)) if np.any(tr.valid) else float("nan")
+            raise CompatibilityError(
+                f"Only {int(ok.sum())} of {n_inl} consistent matches triangulate inside the calibrated volume "
+                f"with a residual below {cfg.max_residual_mm:g} mm (median residual "
+                f"{'outside the volume' if not np.isfinite(med) else f'{med:.3f} mm'}): the stereo calibration "
+                f"'{self.tri.name}' does not fit this camera pair (another rig, or the cameras moved). "
+                "Use the calibration of this rig or recalibrate.")
+        if len(xyz) < cfg.min_points:
+            raise NoSurfaceError(
+                f"Only {len(xyz)} matched points survived mismatch elimination and triangulation (at least "
+                f"{cfg.min_points} are needed): too little texture on the pool. No surface was reconstructed.")
+        report(progress, 0.85, "surface")
+        t = time.perf_counter()
+        mm_px = _mm_per_px(uv_l[point_mask], xyz)
+        region = L.pre.pool_region
+        if region is not None and region.any():
+            k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+            reg = cv2.dilate(region.astype(np.uint8), k) > 0
+            iu = np.clip(np.rint(uv_l[point_mask, 0]).astype(int), 0, size[0] - 1)
+            iv = np.clip(np.rint(uv_l[point_mask, 1]).astype(int), 0, size[1] - 1)
+            in_pool = reg[iv, iu]
+        else:
+            in_pool = np.ones(len(xyz), bool)
+        surf = reconstruct_surface(xyz, mm_px, cfg.surface, in_pool)
+        st["surface"] = time.perf_counter() - t
+        seconds = time.perf_counter() - t_start
+        report(progress, 1.0, "done")
+        return PoolResult(
+            matches=n_m, inliers=n_inl, inlier_rate=n_inl / n_m if n_m else 0.0, points=len(xyz),
+            depth_mm=surf.depth_mm, width_mm=surf.width_mm, length_mm=surf.length_mm, seconds=seconds,
+            stage_seconds=st, uv_left=uv_l, uv_right=uv_r, inlier_mask=inl, point_mask=point_mask,
+            xyz_mm=xyz, residual_mm=res, surface=surf, keypoints=kcounts,
+            ransac={"method": cfg.ransac, "model": cfg.model, "iterations": rr.iterations,
+                    "pretest_passed": rr.pretest_passed, "n_q": rr.n_q, "dd_px": self.dd_px,
+                    "seconds": rr.seconds, **{k: v for k, v in rr.stats.items() if np.isscalar(v)}},
+            mm_per_px=mm_px, pool_contour_left=L.pre.pool_contour, messages=messages,
+        )
+
+    def _ransac(self, uv_l: np.ndarray, uv_r: np.ndarray, uv_rw: np.ndarray, m: Matches) -> RansacResult:
+        cfg = self.cfg
+        if cfg.ransac == "improved":
+            kw = dict(model=cfg.model, threshold_px=cfg.threshold_px, n_sample=cfg.n_sample, t_p_px=cfg.t_p_px,
+                      confidence=cfg.confidence, max_iterations=cfg.max_iterations, seed=cfg.seed)
+            if cfg.preprocess_model:
+                return improved_ransac(uv_l, uv_r, uv_l, uv_rw, dk=cfg.dk, dd_px=self.dd_px,
+                                       top_fraction=cfg.top_fraction, min_len_px=cfg.min_len_px, **kw)
+            return pretested_ransac(uv_l, uv_r, **kw)
+        if cfg.ransac == "traditional":
+            return pretested_ransac(uv_l, uv_r, cfg.model, cfg.threshold_px, pretest=False,
+                                    confidence=cfg.confidence, max_iterations=cfg.max_iterations, seed=cfg.seed)
+        if cfg.ransac.startswith("opencv:"):
+            return opencv_ransac(uv_l, uv_r, cfg.ransac.split(":", 1)[1], cfg.model, cfg.threshold_px,
+                                 cfg.confidence, order=np.argsort(m.ratio))
+        raise InputError(f"Unknown RANSAC variant '{cfg.ransac}'; use improved, traditional or opencv:<METHOD>.")
+
+
+def _mm_per_px(uv: np.ndarray, xyz: np.ndarray) -> float:
+    """Image scale at the pool: sqrt(|det|) of the least-squares affine map left px -> world (x, y)."""
+    if len(uv) < 3:
+        return 0.035
+    A = np.column_stack([uv, np.ones(len(uv))])
+    sol, *_ = np.linalg.lstsq(A, xyz[:, :2], rcond=None)
+    J = sol[:2].T
+    return float(np.sqrt(abs(np.linalg.det(J)))) or 0.035
+
+
+def reconstruct_pool(left: np.ndarray, right: np.ndarray, calibration, config: PoolConfig | None = None,
+                     progress: Progress | None = None) -> PoolResult:
+    """One-shot convenience: ``calibration`` is a PresetStereoCalibration or a Triangulator."""
+    tri = calibration if hasattr(calibration, "plane_pairs") else PresetTriangulator(calibration)
+    rec = PoolReconstructor(tri, config)
+    try:
+        return rec.reconstruct(left, right, progress)
+    finally:
+        rec.close()

@@ -1,0 +1,129 @@
+"""Target definitions, printable output at exact scale, and the simulated albedo layout."""
+from __future__ import annotations
+
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration_targets.render import layout, render_target
+from calibration_targets.spec import TargetSpec, find_target, standard_targets
+from core.errors import InputError
+from core.sim.board import target_albedo
+
+
+def test_object_points_chessboard_frame():
+    s = TargetSpec("chessboard", 9, 6, square_mm=25.0)
+    p = s.object_points()
+    assert p.shape == (54, 3)
+    assert np.allclose(p[0], [0, 0, 0]) and np.allclose(p[1], [25, 0, 0])      # x along cols
+    assert np.allclose(p[9], [0, 25, 0])                                        # y along rows
+    assert np.allclose(p[-1], [200, 125, 0]) and np.all(p[:, 2] == 0)
+    assert s.squares == (10, 7)
+    assert s.pattern_extent_mm() == (-25, -25, 225, 150)
+
+
+def test_object_points_acircles_layout():
+    s = TargetSpec("acircles", 4, 11, spacing_mm=20.0)
+    p = s.object_points()
+    assert p.shape == (44, 3)
+    assert np.allclose(p[:4, 0], [0, 40, 80, 120])          # in-row pitch = 2 x spacing
+    assert np.allclose(p[4:8, 0], [20, 60, 100, 140])       # odd rows shifted by one spacing
+    assert np.allclose(p[4:8, 1], 20)
+    # nearest neighbours are diagonal at sqrt(2) x spacing
+    d = np.linalg.norm(p[:, None, :2] - p[None, :, :2], axis=2) + np.eye(44) * 1e9
+    assert d.min() == pytest.approx(20 * np.sqrt(2))
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(kind="chessboard", cols=1, rows=6, square_mm=10), "inner corners"),
+    (dict(kind="chessboard", cols=9, rows=6), "square_mm"),
+    (dict(kind="charuco", cols=9, rows=6, square_mm=10, marker_mm=12), "smaller than its square"),
+    (dict(kind="charuco", cols=30, rows=30, square_mm=10, marker_mm=7, aruco_dict="DICT_4X4_50"), "markers"),
+    (dict(kind="circles", cols=4, rows=4, spacing_mm=10, circle_diameter_mm=11), "touch"),
+    (dict(kind="hexagons", cols=4, rows=4), "Unknown target kind"),
+])
+def test_invalid_specs_explain(kw, words):
+    with pytest.raises(InputError, match=words):
+        TargetSpec(**kw)
+
+
+def test_json_round_trip_and_standard_definitions(tmp_path):
+    s = TargetSpec("charuco", 9, 6, square_mm=25, marker_mm=18, aruco_dict="DICT_5X5_100", name="x")
+    p = s.save(tmp_path / "t.json")
+    assert TargetSpec.load(p) == s
+    std = standard_targets()
+    assert {"chessboard_9x6_20mm", "charuco_9x6_20mm", "acircles_4x11_20mm", "chessboard_6x8_40mm"} <= set(std)
+    assert std["chessboard_6x8_40mm"].pattern_size == (6, 8)
+    (tmp_path / "bad.json").write_text('{"kind": "chessboard", "cols": 9, "rows": 6, "square_mm": 10, "colour": 1}')
+    with pytest.raises(InputError, match="colour"):
+        TargetSpec.load(tmp_path / "bad.json")
+    with pytest.raises(InputError, match="No target definition"):
+        find_target("no_such_board")
+
+
+def _svg_rects(svg: str):
+    return [tuple(float(v) for v in m) for m in
+            re.findall(r'<rect x="([\d.]+)" y="([\d.]+)" width="([\d.]+)" height="([\d.]+)" fill="rgb\(0,0,0\)"', svg)]
+
+
+def test_svg_exact_scale_and_scale_bar(tmp_path):
+    s = TargetSpec("chessboard", 9, 6, square_mm=20.0)
+    out = render_target(s, tmp_path / "b.svg", page="A4")
+    svg = out.read_text()
+    assert 'width="297.000mm" height="210.000mm"' in svg          # A4 landscape, 1 user unit = 1 mm
+    rects = _svg_rects(svg)
+    assert len(rects) == 35                                       # half of the 10 x 7 squares are black
+    assert all(r[2] == pytest.approx(20.0) and r[3] == pytest.approx(20.0) for r in rects)
+    # the top-left square is black: the smallest x and y rect is at the pattern's corner
+    xs, ys = min(r[0] for r in rects), min(r[1] for r in rects)
+    assert (xs, ys) in [(r[0], r[1]) for r in rects]
+    # 100 mm scale bar with 11 ticks
+    bar = re.findall(r'<line x1="([\d.]+)" y1="([\d.]+)" x2="([\d.]+)" y2="([\d.]+)" stroke="rgb\(0,0,0\)" stroke-width="0.500"', svg)
+    assert len(bar) == 1 and float(bar[0][2]) - float(bar[0][0]) == pytest.approx(100.0)
+    assert "100 mm" in svg and "9x6 inner corners" in svg
+
+
+def test_pdf_page_size_and_too_small_page(tmp_path):
+    s = find_target("chessboard_9x6_20mm")
+    out = render_target(s, tmp_path / "b.pdf", page="A4")
+    data = out.read_bytes()
+    assert data.startswith(b"%PDF")
+    box = re.search(rb"/MediaBox \[\s*0 0 ([\d.]+) ([\d.]+)\s*\]", data)
+    assert box and float(box.group(1)) == pytest.approx(297 * 72 / 25.4, abs=0.1)
+    with pytest.raises(InputError, match="larger page"):
+        layout(TargetSpec("chessboard", 9, 6, square_mm=40.0), "A4")
+    with pytest.raises(InputError, match=r"\.pdf or \.svg"):
+        render_target(s, tmp_path / "b.png")
+
+
+def test_charuco_svg_markers_are_decodable(tmp_path):
+    """Rasterise the SVG geometry and let OpenCV's own detector read the board (independent of our sim)."""
+    s = TargetSpec("charuco", 5, 4, square_mm=20.0, marker_mm=14.0, aruco_dict="DICT_4X4_50")
+    (pw, ph), prims = layout(s, "auto")
+    ppm = 8  # px per mm
+    img = np.full((int(ph * ppm), int(pw * ppm)), 255, np.uint8)
+    for p in prims:
+        if p.kind == "rect" and p.grey == 0:
+            x, y, w, h = (np.array(p.a) * ppm)
+            img[int(round(y)):int(round(y + h)), int(round(x)):int(round(x + w))] = 0
+    det = cv2.aruco.CharucoDetector(s.charuco_board())
+    corners, ids, _, mids = det.detectBoard(img)
+    assert mids is not None and len(mids) == s.n_markers
+    assert ids is not None and len(ids) == s.n_points
+
+
+def test_albedo_layout():
+    s = TargetSpec("chessboard", 9, 6, square_mm=10.0)
+    a = target_albedo(s)
+    x = np.array([-5.0, 5.0, -15.0, 500.0, 85.0], np.float32)
+    y = np.array([-5.0, -5.0, -5.0, 0.0, 55.0], np.float32)
+    v = a(x, y)
+    assert v[0] < 0.2 and v[1] > 0.8            # top-left square black, its neighbour white
+    assert v[2] > 0.8                           # white margin
+    assert np.isnan(v[3])                       # off the sheet: background
+    assert v[4] > 0.8                           # bottom-right square (8, 5) of 10 x 7: white
+    # Box-filtered edge: a footprint straddling the edge x = 0 by 30 % gives 30 % white.
+    f = a(np.array([-0.2], np.float32), np.array([-5.0], np.float32), np.float32(1.0), np.float32(0.01))
+    assert f[0] == pytest.approx(0.05 + 0.3 * (0.90 - 0.05), abs=1e-4)
