@@ -299,8 +299,9 @@ def run_gui(source: str | None = None, argv: list[str] | None = None) -> int:
     # Ctrl+C in the terminal closes the window cleanly (Qt's loop would otherwise swallow it)
     import signal
 
-    signal.signal(signal.SIGINT, lambda *_: window.close())
-    signal.signal(signal.SIGTERM, lambda *_: window.close())
+    # (the handler only schedules the close: it may run in the middle of a paint or a VTK render)
+    signal.signal(signal.SIGINT, lambda *_: QTimer.singleShot(0, window.close))
+    signal.signal(signal.SIGTERM, lambda *_: QTimer.singleShot(0, window.close))
     wake = QTimer()
     wake.timeout.connect(lambda: None)   # lets Python run its signal handlers
     wake.start(250)

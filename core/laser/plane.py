@@ -396,8 +396,7 @@ def observe_view(
         raise CalibrationError(f"{name}: the target ({spec.label()}) was not found: {det.message or 'not detected'}")
     params = stripe_params or StripeParams(orientation="auto")
     sp = extract_stripe(stripe_image_for(board_image, laser_image), params)
-    uv = sp.uv[sp.flags & 1 == 0] if len(sp) else sp.uv  # saturated centres are less certain: leave them out
-    obs = observe_pose(camera, name, det.image_points, det.object_points, pattern_region_mm(spec), uv, inset_mm)
+    obs = observe_pose(camera, name, det.image_points, det.object_points, pattern_region_mm(spec), sp.uv, inset_mm)
     obs.orientation_ambiguous = bool(getattr(det, "orientation_ambiguous", False))
     return obs, det
 

@@ -103,7 +103,8 @@ class RepairParams:
     max_misclosure_mm: float = 0.6
     max_model_dev_mm: float = 0.8
     max_open_gap_mm: float = 5.0      #: a run solved from one measured edge may be this long
-    widen_toe_zone: bool = False      #: the toe zone reaches the measured plate when the toe is in a gap
+    widen_toe_zone: bool = False
+    max_plate_slope: float = 0.15     #: a plate line steeper than this is not a plate (bead points in it)      #: the toe zone reaches the measured plate when the toe is in a gap
 
 
 @dataclass
@@ -186,6 +187,7 @@ class ProfileRepair:
     model: LapWeldModel | None = None
     message: str = ""
     reason: np.ndarray | None = None  #: (N,) int8 WHY_* code of each point still lost
+    model_borrowed: bool = False      #: the model came from a neighbouring profile
 
     @property
     def n_lost(self) -> int:
@@ -251,12 +253,14 @@ def fit_lap_weld_model(x: np.ndarray, z: np.ndarray, params: RepairParams = Repa
     if np.count_nonzero(ok) < 20:
         return None
     xm, zm = x[ok], z[ok]
-    span = xm[-1] - xm[0]
-    nl = xm < xm[0] + params.plate_fraction * span
-    nr = xm > xm[-1] - params.plate_fraction * span
+    span = x[-1] - x[0]
+    nl = xm < x[0] + params.plate_fraction * span
+    nr = xm > x[-1] - params.plate_fraction * span
+    if np.count_nonzero(nl) < 10 or np.count_nonzero(nr) < 10:
+        return None                    # a plate is not measured: no model
     left = _line_fit(xm[nl], zm[nl])
     right = _line_fit(xm[nr], zm[nr])
-    if left is None or right is None:
+    if left is None or right is None or abs(left[1]) > params.max_plate_slope or abs(right[1]) > params.max_plate_slope:
         return None
     on_left = np.abs(zm - (left[0] + left[1] * xm)) < params.plate_tol_mm
     on_right = np.abs(zm - (right[0] + right[1] * xm)) < params.plate_tol_mm
@@ -332,7 +336,11 @@ def _slope_from_cos(c: np.ndarray, x: np.ndarray, z: np.ndarray, s_model: np.nda
     h = 1e-4
     dc = (_cos_incidence(x, z, s + h, geo) - _cos_incidence(x, z, s - h, geo)) / (2 * h)
     sig = sigma_c / np.maximum(np.abs(dc), 1e-6)
-    sig = np.where(c >= 1.0, np.inf, sig)
+    # near the slope facing the laser cos is flat (dc/ds -> 0) and the first-order sigma diverges;
+    # there the second order bounds it: cos falls by sigma_c at a slope offset of sqrt(2 sigma_c)
+    bound = np.sqrt(2.0 * sigma_c) * (1.0 + s * s)
+    sig = np.minimum(sig, bound)
+    s = np.where(c >= 1.0, s_face, s)
     return s, sig
 
 
@@ -416,8 +424,9 @@ def repair_profile(
     if not lost.any():
         return ProfileRepair(z, status, None, "nothing lost", reason)
     own = fit_lap_weld_model(x, z, params)
+    borrowed = False
     if own is None and model is not None and _fits(model, x, z, params):
-        own = dataclasses.replace(model)
+        own, borrowed = dataclasses.replace(model), True
     model = own
     if model is None:
         return ProfileRepair(z, status, None, "cross-section model could not be fitted (too few measured bead or plate points)",
@@ -436,7 +445,16 @@ def repair_profile(
     idx = np.flatnonzero(lost)
     zi = np.where(np.isfinite(zm[idx]), zm[idx], np.nan)
     c = Ls[idx] / (model.k * phi(x[idx], np.nan_to_num(zi), geometry))
-    sig_c = params.intensity_sigma * np.maximum(c, 1e-3) / np.sqrt(max(params.smooth_px, 1))
+    # intensity noise: the nominal relative sigma, or what the segment's own scatter shows (the
+    # stripe under ambient light is measured over a bright background and is noisier)
+    rel_noise = np.full(n, params.intensity_sigma)
+    for a, b in segs:
+        seg_ok = usable[a:b]
+        if np.count_nonzero(seg_ok) >= 6:
+            d = np.diff(L[a:b][seg_ok])
+            est = 1.4826 * float(np.median(np.abs(d))) / np.sqrt(2) / model.k
+            rel_noise[a:b] = max(params.intensity_sigma, est)
+    sig_c = rel_noise[idx] * np.maximum(c, 1e-3) / np.sqrt(max(params.smooth_px, 1))
     s_int, sig_int = _slope_from_cos(c, x[idx], np.nan_to_num(zi), np.nan_to_num(sm[idx]), geometry, sig_c)
     w_i = np.where(np.isfinite(s_int) & np.isfinite(c), 1.0 / np.maximum(sig_int, 1e-6) ** 2, 0.0)
     # the model's slope is uncertain by an angle, i.e. by (1 + s^2) in slope
@@ -459,7 +477,7 @@ def repair_profile(
         for ra, rb in lost_segments(~blocked):
             ra, rb = ra + a, rb + a
             _solve_run(x, z, ra, rb, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
-    return ProfileRepair(out, status, model, "", reason)
+    return ProfileRepair(out, status, model, "", reason, borrowed)
 
 
 def _solve_run(x: np.ndarray, z: np.ndarray, ra: int, rb: int, a: int, b: int, s_fused: np.ndarray, sm: np.ndarray,
@@ -594,9 +612,8 @@ def repair_scan(x_mm: np.ndarray, z_mm: np.ndarray, intensity: np.ndarray | None
             r = repair_profile(x_mm, Z[p], np.atleast_2d(intensity)[p],
                                usable=None if usable is None else np.atleast_2d(usable)[p],
                                geometry=geometry, params=params, phi=phi, model=borrow)
-            if r.model is not None and r.model is not borrow and not r.message.startswith("nothing"):
-                if fit_lap_weld_model(x_mm, Z[p], params) is not None:
-                    last_model, last_p = r.model, p
+            if r.model is not None and not r.model_borrowed:
+                last_model, last_p = r.model, p
         elif method == "mmo":
             r = repair_profile_mmo(x_mm, Z[p], element_px=element_px)
         else:

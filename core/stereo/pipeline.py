@@ -37,9 +37,12 @@ from core.errors import CompatibilityError, InputError
 from core.progress import Progress, report
 from core.stereo.descriptor import colour6, surf64
 from core.stereo.detectors import DETECTOR_NAMES, DetectorConfig, Keypoints, detect
+from core.stereo.guided import GuidedConfig, guided_pairs
 from core.stereo.matching import Matches, match_ratio
 from core.stereo.preprocess import Preprocessed, preprocess, to_bgr8
-from core.stereo.ransac import MODELS, RansacResult, improved_ransac, opencv_ransac, pretested_ransac
+from core.stereo.ransac import (
+    MODELS, RansacResult, improved_ransac, model_errors, opencv_ransac, pretested_ransac,
+)
 from core.stereo.surface import PoolSurface, SurfaceConfig, reconstruct_surface
 from core.stereo.triangulate import (
     PresetTriangulator, Triangulator, parallax_px_per_mm, reference_homography,
@@ -74,6 +77,8 @@ class PoolConfig:
     n_sample: int | None = None         #: pre-test n (default m + 2)
     max_iterations: int = 1500          #: paper k' = 1500
     confidence: float = 0.99
+    guided: bool = True                 #: guided refinement + densification (core.stereo.guided)
+    guided_config: GuidedConfig = field(default_factory=GuidedConfig)
     max_residual_mm: float = 0.06       #: triangulation consistency gate
     height_range_mm: tuple[float, float] = (-4.0, 2.0)
     min_keypoints: int = 30
@@ -102,9 +107,11 @@ class PoolResult:
     uv_left: np.ndarray            #: (M, 2) putative matches, left px
     uv_right: np.ndarray           #: (M, 2) putative matches, right px (raw, not pre-warped)
     inlier_mask: np.ndarray        #: (M,) RANSAC inliers
-    point_mask: np.ndarray         #: (M,) inliers that triangulated consistently (-> xyz)
-    xyz_mm: np.ndarray             #: (points, 3) triangulated inliers
-    residual_mm: np.ndarray        #: (points,) their triangulation residuals
+    point_uv_left: np.ndarray      #: (K, 2) left px of the points of the cloud
+    point_uv_right: np.ndarray     #: (K, 2) right px (raw) of the points of the cloud
+    point_source: np.ndarray       #: (K,) 0 refined inlier, 1 inlier as matched, 2 guided pair
+    xyz_mm: np.ndarray             #: (K, 3) the triangulated points (world mm)
+    residual_mm: np.ndarray        #: (K,) their triangulation residuals
     surface: PoolSurface | None
     keypoints: dict                #: counts per image and detector
     ransac: dict                   #: iterations, pre-test figures, Q size ...
@@ -138,6 +145,7 @@ class _Side:
     t_pre: float
     t_det: float
     t_desc: float
+    grey_raw: np.ndarray
 
 
 def _process_image(img: np.ndarray, cfg: PoolConfig, what: str) -> _Side:
@@ -150,7 +158,8 @@ def _process_image(img: np.ndarray, cfg: PoolConfig, what: str) -> _Side:
     kp = kp.select(np.flatnonzero(ok))
     desc = desc[ok]
     t3 = time.perf_counter()
-    return _Side(pre, kp, desc, t1 - t0, t2 - t1, t3 - t2)
+    raw = cv2.cvtColor(pre.colour, cv2.COLOR_BGR2GRAY)
+    return _Side(pre, kp, desc, t1 - t0, t2 - t1, t3 - t2, raw)
 
 
 def describe(pre: Preprocessed, kp: Keypoints, cfg: PoolConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -285,23 +294,53 @@ class PoolReconstructor:
         rr = self._ransac(uv_l, uv_r, uv_rw, m)
         st["ransac"] = time.perf_counter() - t
         inl = rr.inliers
+        n_inl = int(inl.sum())
+        # candidate point pairs: the inliers, refined and densified by the guided stage
+        seeds_l, seeds_rw, seeds_r = uv_l[inl], uv_rw[inl], uv_r[inl]
+        pl, pr, src = seeds_l, seeds_r, np.ones(n_inl, int)
+        if cfg.guided and rr.model is not None and n_inl >= cfg.guided_config.min_seeds:
+            report(progress, 0.7, "guided matching")
+            t = time.perf_counter()
+            g = guided_pairs(L.grey_raw, R.grey_raw, seeds_l, seeds_rw, L.pre.feature_mask, L.pre.roi,
+                             cfg.guided_config)
+            g_r = _apply_H(self.H, g.uv_right_warped) if cfg.prewarp else g.uv_right_warped
+            if len(g_r):
+                # epipolar check against the RANSAC model (a homography cannot describe the
+                # curved pool, so with the paper's model only the calibration checks apply)
+                if cfg.model in ("fundamental", "affine"):
+                    keep = model_errors(cfg.model, rr.model[None], g.uv_left, g_r)[0] < cfg.threshold_px
+                else:
+                    keep = np.ones(len(g_r), bool)
+                gl, gr, gs = g.uv_left[keep], g_r[keep], g.is_seed[keep]
+            else:
+                gl, gr, gs = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool)
+            # seeds that the tracker refined are replaced; the others stay as matched
+            refined = np.zeros(n_inl, bool)
+            if len(gl):
+                from scipy.spatial import cKDTree
+                d, j = cKDTree(gl[gs]).query(seeds_l, distance_upper_bound=0.5) if gs.any() else (np.full(n_inl, np.inf), None)
+                refined = np.isfinite(d)
+            pl = np.concatenate([gl, seeds_l[~refined]])
+            pr = np.concatenate([gr, seeds_r[~refined]])
+            src = np.concatenate([np.where(gs, 0, 2), np.ones(int((~refined).sum()), int)])
+            st["guided"] = time.perf_counter() - t
         report(progress, 0.75, "triangulating")
         t = time.perf_counter()
-        tr = self.tri.triangulate(uv_l[inl], uv_r[inl])
+        tr = self.tri.triangulate(pl, pr)
         z = tr.xyz[:, 2]
         with np.errstate(invalid="ignore"):
             ok = tr.valid & (tr.residual_mm <= cfg.max_residual_mm) & (z >= cfg.height_range_mm[0]) & (z <= cfg.height_range_mm[1])
         st["triangulate"] = time.perf_counter() - t
-        point_mask = np.zeros(n_m, bool)
-        point_mask[np.flatnonzero(inl)[ok]] = True
+        seed = src != 2
+        n_seed, n_seed_ok = int(seed.sum()), int((ok & seed).sum())
         xyz = tr.xyz[ok]
         res = tr.residual_mm[ok]
-        n_inl = int(inl.sum())
+        pl, pr, src = pl[ok], pr[ok], src[ok]
         messages: list[str] = []
-        if n_inl >= cfg.min_points and ok.sum() < cfg.min_consistent_fraction * n_inl:
-            med = float(np.nanmedian(tr.residual_mm)) if np.any(tr.valid) else float("nan")
+        if n_seed >= cfg.min_points and n_seed_ok < cfg.min_consistent_fraction * n_seed:
+            med = float(np.nanmedian(tr.residual_mm[seed])) if np.any(tr.valid[seed]) else float("nan")
             raise CompatibilityError(
-                f"Only {int(ok.sum())} of {n_inl} consistent matches triangulate inside the calibrated volume "
+                f"Only {n_seed_ok} of {n_seed} consistent matches triangulate inside the calibrated volume "
                 f"with a residual below {cfg.max_residual_mm:g} mm (median residual "
                 f"{'outside the volume' if not np.isfinite(med) else f'{med:.3f} mm'}): the stereo calibration "
                 f"'{self.tri.name}' does not fit this camera pair (another rig, or the cameras moved). "
@@ -312,13 +351,13 @@ class PoolReconstructor:
                 f"{cfg.min_points} are needed): too little texture on the pool. No surface was reconstructed.")
         report(progress, 0.85, "surface")
         t = time.perf_counter()
-        mm_px = _mm_per_px(uv_l[point_mask], xyz)
+        mm_px = _mm_per_px(pl, xyz)
         region = L.pre.pool_region
         if region is not None and region.any():
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
             reg = cv2.dilate(region.astype(np.uint8), k) > 0
-            iu = np.clip(np.rint(uv_l[point_mask, 0]).astype(int), 0, size[0] - 1)
-            iv = np.clip(np.rint(uv_l[point_mask, 1]).astype(int), 0, size[1] - 1)
+            iu = np.clip(np.rint(pl[:, 0]).astype(int), 0, size[0] - 1)
+            iv = np.clip(np.rint(pl[:, 1]).astype(int), 0, size[1] - 1)
             in_pool = reg[iv, iu]
         else:
             in_pool = np.ones(len(xyz), bool)
@@ -329,8 +368,8 @@ class PoolReconstructor:
         return PoolResult(
             matches=n_m, inliers=n_inl, inlier_rate=n_inl / n_m if n_m else 0.0, points=len(xyz),
             depth_mm=surf.depth_mm, width_mm=surf.width_mm, length_mm=surf.length_mm, seconds=seconds,
-            stage_seconds=st, uv_left=uv_l, uv_right=uv_r, inlier_mask=inl, point_mask=point_mask,
-            xyz_mm=xyz, residual_mm=res, surface=surf, keypoints=kcounts,
+            stage_seconds=st, uv_left=uv_l, uv_right=uv_r, inlier_mask=inl, point_uv_left=pl,
+            point_uv_right=pr, point_source=src, xyz_mm=xyz, residual_mm=res, surface=surf, keypoints=kcounts,
             ransac={"method": cfg.ransac, "model": cfg.model, "iterations": rr.iterations,
                     "pretest_passed": rr.pretest_passed, "n_q": rr.n_q, "dd_px": self.dd_px,
                     "seconds": rr.seconds, **{k: v for k, v in rr.stats.items() if np.isscalar(v)}},

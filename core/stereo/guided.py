@@ -1,0 +1,113 @@
+"""Guided refinement and densification of the matches (Weldscope's addition to paper 002).
+
+The descriptor matches that survive the improved RANSAC are accurate but sparse (the paper's
+~800 inliers per pair are ~12-17 % of its features) and each keypoint was located
+independently in the two images, so a pair carries both detectors' localisation errors. This
+stage uses the inliers as seeds:
+
+1. the parallax field p(u, v) = (right point in the pre-warped frame) - (left point) of the
+   seeds is interpolated over the left image by 2-D local linear regression (the LOWESS of
+   ``core.stereo.surface`` in image coordinates); p is smooth because it is the height of the
+   surface times the rig's sensitivity;
+2. candidates: corners of the left image (``cv2.goodFeaturesToTrack`` in the feature mask)
+   plus the seeds themselves, kept where the field is supported by seeds;
+3. each candidate is tracked from the left image into the pre-warped right image by pyramidal
+   Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``) started at its predicted position, then tracked
+   back; pairs whose forward-backward error exceeds ``fb_max_px`` are dropped;
+4. the pipeline then checks every pair against the RANSAC model (epipolar distance) and the
+   calibration (triangulation residual, height range) exactly as it checks the inliers.
+
+The result is a dense set of sub-pixel pairs in the same pre-warped frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from core.stereo.surface import lowess_2d
+
+
+@dataclass
+class GuidedConfig:
+    max_corners: int = 2500
+    quality: float = 0.004
+    min_distance_px: int = 4
+    block_size: int = 5
+    win_px: int = 11
+    levels: int = 1
+    fb_max_px: float = 0.25
+    field_window_px: float = 20.0
+    field_min_points: int = 6
+    field_max_gap_px: float = 45.0
+    min_seeds: int = 8
+
+
+@dataclass
+class GuidedPairs:
+    """uv_left (K, 2) px and uv_right_warped (K, 2) px (pre-warped right frame), is_seed (K,)."""
+
+    uv_left: np.ndarray
+    uv_right_warped: np.ndarray
+    is_seed: np.ndarray
+    fb_error_px: np.ndarray
+    candidates: int
+
+
+def guided_pairs(
+    grey_left: np.ndarray,
+    grey_right_warped: np.ndarray,
+    seeds_left: np.ndarray,
+    seeds_right_warped: np.ndarray,
+    mask_left: np.ndarray | None = None,
+    roi: tuple[int, int, int, int] | None = None,
+    config: GuidedConfig | None = None,
+) -> GuidedPairs:
+    """Refine the seeds and add guided pairs (see the module docstring).
+
+    Args:
+        grey_left, grey_right_warped: HxW uint8 grey images (the right one pre-warped).
+        seeds_left, seeds_right_warped: (S, 2) inlier pairs in those two frames (px).
+        mask_left: HxW uint8, where candidates may be taken (e.g. the feature mask).
+        roi: (x, y, w, h) region for the candidates.
+    """
+    cfg = config or GuidedConfig()
+    sl = np.asarray(seeds_left, float).reshape(-1, 2)
+    sr = np.asarray(seeds_right_warped, float).reshape(-1, 2)
+    empty = GuidedPairs(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0), 0)
+    if len(sl) < cfg.min_seeds:
+        return empty
+    h, w = grey_left.shape[:2]
+    x0, y0, rw, rh = roi if roi is not None else (0, 0, w, h)
+    m = np.zeros((h, w), np.uint8)
+    m[y0:y0 + rh, x0:x0 + rw] = 255
+    if mask_left is not None:
+        m &= np.asarray(mask_left, np.uint8)
+    corners = cv2.goodFeaturesToTrack(grey_left, cfg.max_corners, cfg.quality, cfg.min_distance_px,
+                                      mask=m, blockSize=cfg.block_size)
+    cand = corners.reshape(-1, 2).astype(float) if corners is not None else np.zeros((0, 2))
+    pts = np.concatenate([sl, cand])
+    is_seed = np.concatenate([np.ones(len(sl), bool), np.zeros(len(cand), bool)])
+    par = sr - sl
+    px = lowess_2d(sl, par[:, 0], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px)
+    py = lowess_2d(sl, par[:, 1], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px)
+    ok = np.isfinite(px) & np.isfinite(py)
+    pts, is_seed, pred = pts[ok], is_seed[ok], pts[ok] + np.column_stack([px[ok], py[ok]])
+    if len(pts) == 0:
+        return empty
+    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
+    p1 = pred.astype(np.float32).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
+    win = (cfg.win_px, cfg.win_px)
+    fwd, st1, _ = cv2.calcOpticalFlowPyrLK(grey_left, grey_right_warped, p0, p1.copy(), winSize=win,
+                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    bwd, st2, _ = cv2.calcOpticalFlowPyrLK(grey_right_warped, grey_left, fwd, p0.copy(), winSize=win,
+                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    fb = np.linalg.norm(bwd.reshape(-1, 2) - pts, axis=1)
+    good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < cfg.fb_max_px)
+    fr = fwd.reshape(-1, 2)
+    good &= (fr[:, 0] >= 0) & (fr[:, 0] <= w - 1) & (fr[:, 1] >= 0) & (fr[:, 1] <= h - 1)
+    # a track must stay near its prediction (the field is smooth; a jump is a wrong basin)
+    good &= np.linalg.norm(fr - pred, axis=1) < 3.0 * cfg.win_px / 2
+    return GuidedPairs(pts[good], fr[good], is_seed[good], fb[good], int(len(cand)))
