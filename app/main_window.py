@@ -308,4 +308,16 @@ def run_gui(source: str | None = None, argv: list[str] | None = None) -> int:
     code = app.exec()
     wake.stop()
     window.shutdown()
+    finish_threads()
     return int(code)
+
+
+def finish_threads(timeout_ms: int = 20000) -> bool:
+    """Before the process exits: wait (bounded) for reader threads that were still opening a
+    source when the window closed (a QThread destroyed while running aborts the process)."""
+    from app.source_runner import stop_all_readers
+
+    ok = stop_all_readers(timeout_ms) and stop_all_tasks(timeout_ms)
+    if not ok:
+        log.warning("worker threads still running after %d ms", timeout_ms)
+    return ok

@@ -44,6 +44,10 @@ _LIVE_READERS: set["_ReaderThread"] = set()
 #: Extra options per source kind for the live GUI (the simulated cell loops forever).
 GUI_SOURCE_OPTIONS: dict[str, dict[str, Any]] = {"sim": {"loop": True}, "replay": {}, "camera": {}}
 
+#: Runner options (not passed to the source) per kind: a replay holds at its last frame (paused,
+#: seekable) instead of ending, like a video player.
+GUI_RUNNER_OPTIONS: dict[str, dict[str, Any]] = {"replay": {"hold_at_end": True}}
+
 
 def technician_message(exc: BaseException, spec: str) -> str:
     """A message a technician can act on for a failure of source ``spec``."""
@@ -79,8 +83,10 @@ class _ReaderThread(QThread):
     recording_started = Signal(int, str)     # generation, folder
     recording_stopped = Signal(int, str, int, str)  # generation, folder, frames, error ("" if fine)
 
-    def __init__(self, generation: int, spec: str, options: dict[str, Any], catalog_path: Path | None) -> None:
+    def __init__(self, generation: int, spec: str, options: dict[str, Any], catalog_path: Path | None,
+                 hold_at_end: bool = False) -> None:
         super().__init__()
+        self.hold_at_end = hold_at_end
         self.generation = generation
         self.spec = spec
         self.options = options
@@ -161,6 +167,8 @@ class _ReaderThread(QThread):
                     break
                 if frame is None:
                     self.ended.emit(self.generation)
+                    if self.hold_at_end and self._hold():
+                        continue           # paused on the last frame; seek / step / resume go on
                     break
                 t = time.monotonic()
                 self.frames_read += 1
@@ -177,6 +185,15 @@ class _ReaderThread(QThread):
         finally:
             self._close_writer()
             self._close_source()
+
+    def _hold(self) -> bool:
+        """At the end of a seekable source: pause on its last frame. False if not seekable."""
+        src = self.source
+        if not all(hasattr(src, a) for a in ("pause", "seek", "__len__")):
+            return False
+        src.pause()
+        src.seek(len(src) - 1)
+        return True
 
     def _service_recorder(self) -> None:
         with self._lock:
@@ -305,10 +322,13 @@ class SourceRunner(QObject):
         kind = (spec or "sim").partition(":")[0]
         opts = dict(GUI_SOURCE_OPTIONS.get(kind, {}))
         opts.update(options)
+        run_opts = dict(GUI_RUNNER_OPTIONS.get(kind, {}))
+        if opts.get("loop"):
+            run_opts["hold_at_end"] = False
         self.spec, self.source_name, self.nominal_fps = spec, "", 0.0
         self.error, self.latency_s, self.frames_shown, self.last_frame = "", None, 0, None
         catalog = Path(self.context.data_dir) / "catalog.sqlite"
-        t = _ReaderThread(self._generation, spec, opts, catalog)
+        t = _ReaderThread(self._generation, spec, opts, catalog, **run_opts)
         t.opened.connect(self._on_opened)
         t.frame_ready.connect(self._on_frame_ready)
         t.failed.connect(self._on_failed)
@@ -438,6 +458,8 @@ class SourceRunner(QObject):
         if item is None:
             return
         frame, t_capture = item
+        if self.state == "ended":        # a held replay was stepped / resumed again
+            self._set_state("running")
         self.last_frame = frame
         self.frames_shown += 1
         self.context.frame_arrived.emit(frame)
@@ -456,7 +478,9 @@ class SourceRunner(QObject):
     def _on_ended(self, generation: int) -> None:
         if self._current(generation):
             self._set_state("ended")
-            self.context.status_message.emit(f"End of {self.source_name or self.spec}.")
+            held = self._thread.hold_at_end
+            self.context.status_message.emit(f"End of {self.source_name or self.spec}."
+                                             + (" Paused on the last frame: seek or step to go on." if held else ""))
 
     @Slot(int, str)
     def _on_recording_started(self, generation: int, folder: str) -> None:

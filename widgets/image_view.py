@@ -144,6 +144,9 @@ class ImageView(QWidget):
         self._pending: np.ndarray | None = None     # newest array, not yet converted
         self._array: np.ndarray | None = None       # displayed uint8 array (kept alive for QImage)
         self._qimg: QImage | None = None
+        self._small: np.ndarray | None = None        # downscaled copy for display (cached)
+        self._small_q: QImage | None = None
+        self._small_key: tuple | None = None
         self._size: tuple[int, int] | None = None   # (w, h) px of the displayed image
         self._overlays: list[Overlay] = []
         self._zoom = 1.0                             # 1 = fit to the widget
@@ -293,10 +296,15 @@ class ImageView(QWidget):
         w, h = self._size
         target = QRectF(ox, oy, w * s, h * s)
         if s < 1.0:
-            # Area-average down to the displayed size: thin laser stripes stay visible.
+            # Area-average down to the displayed size (thin laser stripes stay visible); cached
+            # so hover repaints and overlay changes do not resize again.
             tw, th = max(1, int(round(w * s))), max(1, int(round(h * s)))
-            small = np.ascontiguousarray(cv2.resize(self._array, (tw, th), interpolation=cv2.INTER_AREA))
-            p.drawImage(target, _qimage(small))
+            key = (self.frames_painted, tw, th)
+            if self._small_key != key:
+                self._small = np.ascontiguousarray(cv2.resize(self._array, (tw, th), interpolation=cv2.INTER_AREA))
+                self._small_q = _qimage(self._small)
+                self._small_key = key
+            p.drawImage(target, self._small_q)
         else:
             p.drawImage(target, self._qimg)
         self._paint_overlays(p, s, ox, oy)

@@ -30,9 +30,11 @@ class LoadedSession:
     views: list
     skipped: list[str] = field(default_factory=list)  #: "name: reason" of views that were not used
     unused_images: list[str] = field(default_factory=list)
+    images: list = field(default_factory=list)  #: the used images (only with keep_images=True)
 
 
-def load_session(camera, images_dir: str | Path, poses_csv: str | Path, pose_format: str, spec, progress=None) -> LoadedSession:
+def load_session(camera, images_dir: str | Path, poses_csv: str | Path, pose_format: str, spec, progress=None,
+                 keep_images: bool = False) -> LoadedSession:
     """Read the pose CSV, the images it names, and detect the board in each.
 
     Views whose board is not found (or whose orientation is ambiguous) are skipped with the
@@ -47,7 +49,7 @@ def load_session(camera, images_dir: str | Path, poses_csv: str | Path, pose_for
     if not images_dir.is_dir():
         raise InputError(f"The image folder {images_dir} does not exist.")
     rows = read_pose_csv(poses_csv, pose_format)
-    Tb, views, skipped = [], [], []
+    Tb, views, skipped, kept = [], [], [], []
     for k, row in enumerate(rows):
         path = images_dir / row.image
         if not path.is_file():
@@ -64,15 +66,20 @@ def load_session(camera, images_dir: str | Path, poses_csv: str | Path, pose_for
         else:
             Tb.append(row.T_base_flange)
             views.append(BoardView(det.image_points, det.object_points, row.image))
+            if keep_images:
+                kept.append(img)
         report(progress, 0.5 * (k + 1) / len(rows), f"Detected {k + 1}/{len(rows)}")
     listed = {r.image for r in rows}
     unused = sorted(p.name for p in images_dir.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS and p.name not in listed)
-    return LoadedSession(Tb, views, skipped, unused)
+    return LoadedSession(Tb, views, skipped, unused, kept)
 
 
 def write_simulated_session(folder: str | Path, pose_format: str = "kuka-abc", seed: int = 0, n_poses: int = 12,
-                            target: str = DEFAULT_TARGET, setup: str = "eye-in-hand") -> dict[str, Path]:
-    """Render the "hand-eye" scene into ``folder``: pose_NN.png, poses.csv, camera.json (sim truth), truth.json."""
+                            target: str = DEFAULT_TARGET, setup: str = "eye-in-hand", supersample: int = 2) -> dict[str, Path]:
+    """Render the "hand-eye" scene into ``folder``: pose_NN.png, poses.csv, camera.json (sim truth), truth.json.
+
+    ``supersample`` 1 renders 4x faster with slightly harder edges (tests).
+    """
     import cv2
 
     from core.calib.camera_file import KIND, SCHEMA_VERSION, save_camera_calibration
@@ -84,7 +91,7 @@ def write_simulated_session(folder: str | Path, pose_format: str = "kuka-abc", s
         raise InputError("The simulated session is eye-in-hand (sensor on the torch); drop --setup or use eye-in-hand.")
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    scene = make_hand_eye_scene(seed=seed, n_poses=n_poses, target=target)
+    scene = make_hand_eye_scene(seed=seed, n_poses=n_poses, target=target, supersample=supersample)
     rows = []
     for k in range(scene.n_poses):
         fr = scene.capture(k)

@@ -84,7 +84,7 @@ def handler(args: argparse.Namespace) -> int:
     from PySide6.QtCore import QEventLoop, QTimer
 
     from app.context import AppContext
-    from app.main_window import MainWindow, check_display, ensure_app
+    from app.main_window import MainWindow, check_display, ensure_app, finish_threads
 
     check_display()
     out = Path(args.out)
@@ -135,6 +135,7 @@ def handler(args: argparse.Namespace) -> int:
     finally:
         window.shutdown()
         window.close()
+        finish_threads()
     info.update(state)
     if args.json:
         print(json.dumps(info, indent=2))

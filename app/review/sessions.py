@@ -47,6 +47,27 @@ class SessionRow:
         return "indexed" if self.indexed else "on disk"
 
 
+def _index_duration(folder: Path) -> float | None:
+    """Duration (s) from index.jsonl's first and last complete lines, reading only the file's
+    head and tail (a line holds one frame's metadata); None when unreadable."""
+    p = folder / "index.jsonl"
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as fh:
+            head = fh.readline()
+            fh.seek(max(0, size - (1 << 20)))
+            tail = fh.read()
+    except OSError:
+        return None
+    lines = [ln for ln in tail.split(b"\n")[:-1] if ln.strip()]   # the part after the last newline is incomplete
+    try:
+        t0 = float(json.loads(head)["t_s"])
+        t1 = float(json.loads(lines[-1])["t_s"]) if lines else t0
+    except (ValueError, KeyError, IndexError, TypeError):
+        return None
+    return max(0.0, t1 - t0)
+
+
 def _manifest_row(folder: Path) -> SessionRow | None:
     try:
         m = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
@@ -54,8 +75,9 @@ def _manifest_row(folder: Path) -> SessionRow | None:
         return SessionRow(path=str(folder.resolve()), created="", source="(damaged manifest)", closed=False)
     if not isinstance(m, dict) or m.get("format") != "weldscope-recording":
         return None
+    duration = _index_duration(folder)
     return SessionRow(path=str(folder.resolve()), created=str(m.get("created") or ""), source=str(m.get("source") or ""),
-                      frames=m.get("frame_count"), closed=bool(m.get("closed")))
+                      frames=m.get("frame_count"), closed=bool(m.get("closed")), duration_s=duration)
 
 
 def list_sessions(recordings_dir: str | Path, catalog_path: str | Path | None) -> list[SessionRow]:

@@ -148,13 +148,16 @@ def check_view_set(detections: list[Detection], min_views: int = MIN_VIEWS) -> t
         raise CalibrationError("No views to calibrate from. Capture or load images of the target first.")
     sizes: dict[tuple[int, int], list[str]] = {}
     for i, d in enumerate(detections):
-        sizes.setdefault(tuple(d.image_size), []).append(d.name or f"view {i + 1}")
+        if tuple(d.image_size) != (0, 0):  # (0, 0): an unreadable file, listed as a failed view
+            sizes.setdefault(tuple(d.image_size), []).append(d.name or f"view {i + 1}")
     if len(sizes) > 1:
         parts = [f"{w}x{h} px: {', '.join(names[:4])}{' ...' if len(names) > 4 else ''}" for (w, h), names in sizes.items()]
         raise InputError(
             "The images have different sizes (" + "; ".join(parts) + "). One calibration is for one "
             "camera at one resolution: put only images of the same size in the folder."
         )
+    if not sizes:
+        raise CalibrationError("None of the images could be read: " + "; ".join(d.message for d in detections[:5]))
     size = next(iter(sizes))
     good = [d for d in detections if d.found and d.n_points >= 4]
     if len(good) < min_views:

@@ -315,6 +315,9 @@ class PresetStereoCalibration:
             raise InputError(f"{len(uv_l)} left pixels but {len(uv_r)} right pixels; give them in pairs.")
         use = np.ones(self.n_planes, bool)
         use[list(exclude_planes)] = False
+        if use.sum() < 2:
+            raise CalibrationError(f"Only {int(use.sum())} plane(s) left after excluding {list(exclude_planes)}; "
+                                   "triangulation needs at least 2.")
         if len(uv_l) == 0:
             z = np.zeros(0)
             return Triangulation(np.zeros((0, 3)), np.zeros(0, bool), z, np.zeros(0, int), z)

@@ -195,7 +195,8 @@ def T_to_pose(T: np.ndarray, fmt: str) -> np.ndarray:
 
 def format_pose(T: np.ndarray, fmt: str, sep: str = ",", decimals: int = 4) -> str:
     """One pose as text ``x,y,z,a,b,c[,d]`` in ``fmt`` (mm, deg or quaternion)."""
-    return sep.join(f"{x:.{decimals}f}" for x in T_to_pose(T, fmt))
+    tiny = 0.5 * 10.0**-decimals
+    return sep.join(f"{(0.0 if abs(x) < tiny else x):.{decimals}f}" for x in T_to_pose(T, fmt))
 
 
 # --------------------------------------------------------------------------- CSV

@@ -34,6 +34,10 @@ MIN_SPREAD_RATIO = 0.03
 WARN_SPREAD_RATIO = 0.15
 #: warn when all board normals lie within this angle (deg) of each other
 WARN_PARALLEL_DEG = 5.0
+#: a plane fit whose RMS exceeds this many pixels' worth of mm is not a laser plane
+MAX_RMS_PX = 5.0
+#: warn when the camera sees the plane at less than this angle (deg)
+WARN_TRIANGULATION_DEG = 10.0
 
 
 # =========================================================================== plane
@@ -165,6 +169,7 @@ class PoseObservation:
     points_cam: np.ndarray
     n_stripe: int
     orientation_ambiguous: bool = False
+    mm_per_px: float = float("nan")
 
     @property
     def n_points(self) -> int:
@@ -184,18 +189,21 @@ def observe_pose(
     stripe_uv: np.ndarray,
     inset_mm: float = 0.0,
     min_points: int = MIN_POINTS_PER_POSE,
+    keep_on_board: "callable | None" = None,
 ) -> PoseObservation:
     """Board pose + the stripe points inside the board region, back-projected onto the board.
 
-    Raises CalibrationError when there is no stripe, or no stripe inside the board.
+    ``keep_on_board(xy_board_mm (N, 2), T_cam_board) -> bool (N,)`` may drop points further (the
+    target's print edges, see ``print_edge_filter``). Raises CalibrationError when there is no
+    stripe, or no stripe inside the board.
     """
     T, rms = board_pose(camera, image_points, object_points)
     poly = board_polygon_px(camera, T, board_extent_mm, inset_mm)
     uv = np.asarray(stripe_uv, float).reshape(-1, 2)
-    if len(uv) == 0:
+    if len(uv) < min_points:
         raise CalibrationError(
-            f"{name}: no laser line was found in the image. Check that the laser is on and crosses "
-            "the board, and that its line is brighter than the board (reduce the exposure if the "
+            f"{name}: no laser line was found in the image ({len(uv)} line points). Check that the laser is on "
+            "and crosses the board, and that its line is brighter than the board (reduce the exposure if the "
             "board is white-saturated).")
     inside = polygon_mask(poly, camera.size)
     ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, camera.width - 1)
@@ -208,7 +216,42 @@ def observe_pose(
             "that the laser line runs across its printed pattern.")
     pts = points_on_board(camera, T, uv[keep])
     ok = np.all(np.isfinite(pts), axis=1)
-    return PoseObservation(name, T, rms, poly, uv[keep][ok], pts[ok], int(len(uv)))
+    if keep_on_board is not None and ok.any():
+        pb = apply_T(invert_T(T), pts[ok])
+        sel = np.zeros(len(pts), bool)
+        sel[np.nonzero(ok)[0]] = keep_on_board(pb[:, :2], T)
+        if int(sel.sum()) >= min_points:
+            ok = sel
+    pts = pts[ok]
+    mm_per_px = float(np.median(pts[:, 2]) / camera.fx) if len(pts) else float("nan")
+    return PoseObservation(name, T, rms, poly, uv[keep][ok], pts, int(len(uv)), mm_per_px=mm_per_px)
+
+
+def print_edge_filter(spec, margin_mm: float):
+    """A ``keep_on_board`` function that drops line points within ``margin_mm`` of a printed
+    edge of the target (board frame): where the laser crosses a black/white edge obliquely the
+    reflectance step shifts the line's intensity centre (0.04 mm RMS on the simulator, against
+    0.004 mm away from the edges). Chessboard / ChArUco: the square grid (ChArUco markers are
+    avoided by keeping only black squares); circle grids: the dot outlines."""
+    kind = spec.kind
+
+    def keep(xy: np.ndarray, T_cam_board: np.ndarray) -> np.ndarray:
+        x, y = xy[:, 0], xy[:, 1]
+        if kind in ("chessboard", "charuco"):
+            s = float(spec.square_mm)
+            fx = np.abs(((x + s / 2) % s) - s / 2)
+            fy = np.abs(((y + s / 2) % s) - s / 2)
+            ok = np.minimum(fx, fy) > margin_mm
+            if kind == "charuco":
+                i, j = np.floor(x / s).astype(int), np.floor(y / s).astype(int)
+                ok &= ((i + j) & 1) == 0  # black squares (no marker)
+            return ok
+        p = spec.object_points()[:, :2]
+        r = spec.dot_diameter_mm / 2
+        d = np.sqrt(((xy[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+        return np.abs(d - r) > margin_mm
+
+    return keep
 
 
 # =========================================================================== fit
@@ -226,7 +269,8 @@ class PlaneFit:
             and across it within the plane (mm). A small spread means the lines are nearly
             collinear (the plane's rotation about them is poorly fixed).
         board_angle_range_deg: the largest angle between two board normals.
-        warnings: messages for the technician (alike poses, two poses only, outliers).
+        warnings: messages for the technician (alike poses, two poses only, outliers, grazing view).
+        triangulation_deg: median angle between the lines of sight and the plane.
         inliers: (n_points,) bool; points: (n_points, 3) mm; pose_index: (n_points,) int.
     """
 
@@ -243,6 +287,7 @@ class PlaneFit:
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     pose_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    triangulation_deg: float = float("nan")
 
 
 def check_pose_set(observations: list[PoseObservation]) -> tuple[tuple[float, float], float, list[str]]:
@@ -338,9 +383,10 @@ def fit_light_plane(
     report(progress, 0.1, "robust fit (least median of squares)")
     nd = _lmeds_plane(pts, groups, rng, n_trials)
     res = np.abs(pts @ nd[:3] - nd[3])
-    # robust scale from the median residual (Rousseeuw & Leroy), inliers within 2.5 sigma
+    # robust scale from the median residual (Rousseeuw & Leroy); gross outliers beyond 4 sigma
+    # (a pose whose line sits slightly off is not an outlier: its points are kept)
     sigma = 1.4826 * (1 + 5.0 / max(len(pts) - 3, 1)) * np.median(res)
-    thr = max(2.5 * sigma, 1e-6)
+    thr = max(4.0 * sigma, 1e-6)
     inl = res <= thr
     report(progress, 0.6, "least-squares refit")
     plane = None
@@ -348,11 +394,19 @@ def fit_light_plane(
         plane, _s = LightPlane.from_points(pts[inl])
         r = np.abs(plane.signed_distance(pts))
         sigma = 1.4826 * np.median(r[inl]) if inl.sum() > 3 else sigma
-        new = r <= max(2.5 * 1.4826 * np.median(r), 3.0 * np.sqrt(np.mean(r[inl] ** 2)), 1e-6)
+        new = r <= max(4.0 * 1.4826 * np.median(r), 3.0 * np.sqrt(np.mean(r[inl] ** 2)), 1e-6)
         if np.array_equal(new, inl):
             break
         inl = new
     r = plane.signed_distance(pts)
+    mpp = np.array([o.mm_per_px for o in usable], float)
+    if np.isfinite(mpp).any():
+        rms_px = float(np.sqrt(np.mean(r[inl] ** 2)) / np.nanmedian(mpp))
+        if rms_px > MAX_RMS_PX:
+            raise CalibrationError(
+                f"The line points of the {len(usable)} poses do not lie on one plane (RMS {np.sqrt(np.mean(r[inl]**2)):.3f} mm, "
+                f"about {rms_px:.0f} px): some 'lines' are not the laser (board texture, reflections, another light) "
+                "or the board moved between the laser-off and laser-on images. Check the images; nothing was saved.")
     per_pose = []
     for k, o in enumerate(usable):
         sel = groups == k
@@ -360,6 +414,12 @@ def fit_light_plane(
         per_pose.append({"name": o.name, "n_points": int(sel.sum()), "n_inliers": int((sel & inl).sum()),
                          "rms_mm": float(np.sqrt(np.mean(ri**2))) if ri.size else float("nan"),
                          "max_mm": float(np.abs(ri).max()) if ri.size else float("nan")})
+    tri = triangulation_angle_deg(plane, pts[inl])
+    if tri < WARN_TRIANGULATION_DEG:
+        warnings.append(
+            f"The camera sees the light plane at a grazing angle ({tri:.1f} deg between its lines of sight and "
+            "the plane): the plane fits, but depth along the line will be poorly resolved. Mount the laser further "
+            "from the camera (30-60 deg is usual for profile sensors).")
     n_out = int((~inl).sum())
     if n_out > 0.1 * len(pts):
         warnings.append(f"{n_out} of {len(pts)} line points ({100 * n_out / len(pts):.0f} %) did not fit the plane "
@@ -367,7 +427,16 @@ def fit_light_plane(
     report(progress, 1.0, "done")
     return PlaneFit(plane, float(np.sqrt(np.mean(r[inl] ** 2))), float(np.abs(r[inl]).max()),
                     float(np.sqrt(np.mean(r**2))), int(len(pts)), int(inl.sum()), per_pose, spread, angle_range,
-                    warnings, inl, pts, groups)
+                    warnings, inl, pts, groups, tri)
+
+
+def triangulation_angle_deg(plane: LightPlane, points_cam: np.ndarray) -> float:
+    """Median angle (deg) between the camera's lines of sight to ``points_cam`` and the plane."""
+    p = np.asarray(points_cam, float).reshape(-1, 3)
+    if len(p) == 0:
+        return float("nan")
+    r = p / np.linalg.norm(p, axis=1, keepdims=True)
+    return float(np.degrees(np.arcsin(np.clip(np.median(np.abs(r @ plane.normal)), 0, 1))))
 
 
 # =========================================================================== one view
@@ -396,9 +465,40 @@ def observe_view(
         raise CalibrationError(f"{name}: the target ({spec.label()}) was not found: {det.message or 'not detected'}")
     params = stripe_params or StripeParams(orientation="auto")
     sp = extract_stripe(stripe_image_for(board_image, laser_image), params)
-    obs = observe_pose(camera, name, det.image_points, det.object_points, pattern_region_mm(spec), sp.uv, inset_mm)
+    ip, op = det.image_points, det.object_points
+    if board_image is None and len(sp) and len(ip) > 8:
+        # one image for both: the line pulls the target points it passes through; leave them out
+        spacing = _point_spacing_px(ip)
+        r = max(4.0, 0.35 * spacing)
+        d = _nearest_distance(ip, sp.uv)
+        keep = d > r
+        if keep.sum() >= max(6, len(ip) // 3):
+            ip, op = ip[keep], op[keep]
+    width_px = float(np.median(sp.width_px)) if len(sp) else 2.0
+    sigma_px = float(sp.meta.get("sigma_px", 2.0)) if len(sp) else 2.0
+    T0, _ = board_pose(camera, ip, op)
+    mm_per_px = float(T0[2, 3]) / camera.fx
+    margin = 2.5 * float(np.hypot(width_px, sigma_px)) * mm_per_px
+    obs = observe_pose(camera, name, ip, op, pattern_region_mm(spec), sp.uv, inset_mm,
+                       keep_on_board=print_edge_filter(spec, margin))
     obs.orientation_ambiguous = bool(getattr(det, "orientation_ambiguous", False))
     return obs, det
+
+
+def _point_spacing_px(pts: np.ndarray) -> float:
+    d = np.sqrt(((pts[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2))
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
+
+
+def _nearest_distance(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Distance from each point of a (N, 2) to the nearest point of b (M, 2)."""
+    out = np.full(len(a), np.inf)
+    for s0 in range(0, len(b), chunk):
+        bb = b[s0: s0 + chunk]
+        d = np.sqrt(((a[:, None, :] - bb[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+        out = np.minimum(out, d)
+    return out
 
 
 def stripe_image_for(board_image: np.ndarray | None, laser_image: np.ndarray) -> np.ndarray:

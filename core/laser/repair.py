@@ -447,13 +447,18 @@ def repair_profile(
     c = Ls[idx] / (model.k * phi(x[idx], np.nan_to_num(zi), geometry))
     # intensity noise: the nominal relative sigma, or what the segment's own scatter shows (the
     # stripe under ambient light is measured over a bright background and is noisier)
+    # (per segment: mean |difference| of consecutive usable intensities, E|d| = 2 sigma / sqrt(pi))
     rel_noise = np.full(n, params.intensity_sigma)
-    for a, b in segs:
-        seg_ok = usable[a:b]
-        if np.count_nonzero(seg_ok) >= 6:
-            d = np.diff(L[a:b][seg_ok])
-            est = 1.4826 * float(np.median(np.abs(d))) / np.sqrt(2) / model.k
-            rel_noise[a:b] = max(params.intensity_sigma, est)
+    seg_id = np.cumsum(np.concatenate(([0], (np.diff(lost.view(np.int8)) == 1).astype(np.int64))))
+    pair = lost[1:] & lost[:-1] & usable[1:] & usable[:-1]
+    if pair.any():
+        sid = seg_id[1:][pair]
+        dl = np.abs(np.diff(L))[pair]
+        cnt = np.bincount(sid)
+        mean_d = np.bincount(sid, dl) / np.maximum(cnt, 1)
+        est = np.where(cnt >= 5, mean_d * np.sqrt(np.pi) / 2 / model.k, 0.0)
+        per_pt = est[np.minimum(seg_id, est.size - 1)]
+        rel_noise = np.where(lost, np.maximum(params.intensity_sigma, per_pt), rel_noise)
     sig_c = rel_noise[idx] * np.maximum(c, 1e-3) / np.sqrt(max(params.smooth_px, 1))
     s_int, sig_int = _slope_from_cos(c, x[idx], np.nan_to_num(zi), np.nan_to_num(sm[idx]), geometry, sig_c)
     w_i = np.where(np.isfinite(s_int) & np.isfinite(c), 1.0 / np.maximum(sig_int, 1e-6) ** 2, 0.0)
@@ -462,6 +467,7 @@ def repair_profile(
     w_m = 1.0 / (params.model_slope_sigma * (1 + smi * smi)) ** 2
     s_fused = np.full(n, np.nan)
     s_fused[idx] = (np.nan_to_num(s_int) * w_i + smi * w_m) / (w_i + w_m)
+    closed: list[tuple[int, int]] = []
     for a, b in segs:
         seg = slice(a, b)
         length = x[min(b, n - 1)] - x[max(a - 1, 0)]
@@ -471,13 +477,64 @@ def repair_profile(
         # the toe zones split a segment: each part is solved from the measured edge it touches
         blocked = near_toe[seg]
         if not blocked.any():
-            _solve_run(x, z, a, b, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
+            if a > 0 and b < n:
+                closed.append((a, b))   # bounded on both sides: solved together below
+            else:
+                _solve_run(x, z, a, b, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
             continue
         reason[seg] = np.where(blocked, WHY_TOE, reason[seg])
         for ra, rb in lost_segments(~blocked):
             ra, rb = ra + a, rb + a
             _solve_run(x, z, ra, rb, a, b, s_fused, sm, zm, usable, params, out, status, reason, on_plate)
+    if closed:
+        _solve_closed_runs(x, z, np.array(closed), s_fused, sm, zm, usable, params, out, status, reason)
     return ProfileRepair(out, status, model, "", reason, borrowed)
+
+
+def _solve_closed_runs(x: np.ndarray, z: np.ndarray, runs: np.ndarray, s_fused: np.ndarray, sm: np.ndarray,
+                       zm: np.ndarray, usable: np.ndarray, params: RepairParams, out: np.ndarray, status: np.ndarray,
+                       reason: np.ndarray) -> None:
+    """All runs measured on both sides at once: the same integration and linear closure as
+    ``_solve_run``, vectorised over the runs (one cumulative sum over the profile)."""
+    n = x.size
+    ra, rb = runs[:, 0], runs[:, 1]
+    lens = rb - ra
+    # slopes of the measured data at the edges (two points away from the gap), else the model's
+    i0, i2 = ra - 1, ra - 3
+    j2 = rb + 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sl = np.where(i2 >= 0, (z[i0] - z[np.maximum(i2, 0)]) / (x[i0] - x[np.maximum(i2, 0)]), np.nan)
+        sr = np.where(j2 < n, (z[np.minimum(j2, n - 1)] - z[rb]) / (x[np.minimum(j2, n - 1)] - x[rb]), np.nan)
+    sl = np.where(np.isfinite(sl), sl, np.nan_to_num(sm[i0]))
+    sr = np.where(np.isfinite(sr), sr, np.nan_to_num(sm[rb]))
+    # fall back to the model when a point two away is itself lost
+    sl = np.where(np.isfinite(z[np.maximum(ra - 2, 0)]) & np.isfinite(z[np.maximum(i2, 0)]), sl, np.nan_to_num(sm[i0]))
+    sr = np.where(np.isfinite(z[np.minimum(rb + 1, n - 1)]) & np.isfinite(z[np.minimum(j2, n - 1)]), sr,
+                  np.nan_to_num(sm[rb]))
+    member = np.repeat(np.arange(len(runs)), lens)
+    idx = np.concatenate([np.arange(a, b) for a, b in runs]) if len(runs) > 1 else np.arange(ra[0], rb[0])
+    first = np.zeros(idx.size, bool)
+    first[np.concatenate(([0], np.cumsum(lens)[:-1]))] = True
+    s_here = s_fused[idx]
+    s_prev = np.where(first, sl[member], s_fused[np.maximum(idx - 1, 0)])
+    inc = 0.5 * (s_prev + s_here) * (x[idx] - x[idx - 1])
+    csum = np.cumsum(inc)
+    before = np.concatenate(([0.0], csum))[np.concatenate(([0], np.cumsum(lens)[:-1]))][member]
+    zc = z[ra - 1][member] + csum - before
+    last = np.cumsum(lens) - 1
+    close = 0.5 * (s_fused[rb - 1] + sr) * (x[rb] - x[rb - 1])
+    mis = zc[last] + close - z[rb]
+    frac = (x[idx] - x[ra - 1][member]) / (x[rb] - x[ra - 1])[member]
+    zs = zc - mis[member] * frac
+    bad_run = (np.abs(mis) > params.max_misclosure_mm) | ~np.isfinite(mis)
+    finite = np.isfinite(zs)
+    dev_ok = np.isfinite(zm[idx]) & (np.abs(zs - zm[idx]) <= params.max_model_dev_mm)
+    ok = usable[idx] & dev_ok & ~bad_run[member] & finite
+    out[idx] = np.where(ok, zs, np.nan)
+    status[idx] = np.where(ok, REPAIRED, LOST)
+    reason[idx] = np.where(ok, WHY_NONE, np.where(bad_run[member], WHY_MISCLOSURE,
+                                                   np.where(~finite, WHY_NO_MODEL,
+                                                            np.where(~usable[idx], WHY_INTENSITY, WHY_MODEL_DEV))))
 
 
 def _solve_run(x: np.ndarray, z: np.ndarray, ra: int, rb: int, a: int, b: int, s_fused: np.ndarray, sm: np.ndarray,

@@ -197,13 +197,14 @@ def gaussian_kernels(sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 # =========================================================================== intensity
-def intensity_image(image: np.ndarray, channel: str = "auto") -> tuple[np.ndarray, str]:
+def intensity_image(image: np.ndarray, channel: str = "auto", params: "StripeParams | None" = None) -> tuple[np.ndarray, str]:
     """The single-channel image the detector analyses, and its name.
 
     Grey images pass through. BGR images: "grey" (luma), "blue"/"green"/"red" (that channel's
-    excess over the mean of the other two, clipped at 0, same dtype), or "auto": the excess of
-    the dominant colour when its 99.9th percentile is >= 20 DN (8-bit scale) and twice that of
-    the other colours, else grey.
+    excess over the mean of the other two, clipped at 0, same dtype: it removes grey texture
+    such as a chessboard under a coloured laser), or "auto": the candidate (grey or one of the
+    three excesses) in which the coarse band search sees a line in the most columns (or rows)
+    *and* the fewest in the other direction - a laser line runs one way, texture both ways.
     """
     img = np.asarray(image)
     if img.ndim == 2:
@@ -214,25 +215,33 @@ def intensity_image(image: np.ndarray, channel: str = "auto") -> tuple[np.ndarra
     names = ("blue", "green", "red")
     if channel == "grey":
         return cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY), "grey"
+    if channel in names:
+        return _excess(img, names.index(channel)), f"{channel} excess"
+    params = params or StripeParams()
+    cands = [(cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY), "grey")]
+    cands += [(_excess(img, c), f"{names[c]} excess") for c in range(3)]
+    scores = [_line_score(c[0], params)[0] for c in cands]
+    return cands[int(np.argmax(scores))]
 
-    def excess(c: int, a: np.ndarray) -> np.ndarray:
-        f = a.astype(np.float32)
-        o = [i for i in range(3) if i != c]
-        return np.clip(f[..., c] - 0.5 * (f[..., o[0]] + f[..., o[1]]), 0, None)
 
-    if channel == "auto":
-        sub = img[::4, ::4]
-        scale = _dn_scale(img.dtype)
-        p = np.array([np.percentile(excess(c, sub), 99.9) for c in range(3)])
-        order = np.argsort(p)[::-1]
-        if p[order[0]] >= 20 * scale and p[order[0]] >= 2 * max(p[order[1]], 1e-9):
-            c = int(order[0])
-        else:
-            return cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY), "grey"
-    else:
-        c = names.index(channel)
-    e = excess(c, img)
-    return np.rint(e).astype(img.dtype), f"{names[c]} excess"
+def _excess(img: np.ndarray, c: int) -> np.ndarray:
+    f = img.astype(np.float32)
+    o = [i for i in range(3) if i != c]
+    e = np.clip(f[..., c] - 0.5 * (f[..., o[0]] + f[..., o[1]]), 0, None)
+    return np.rint(e).astype(img.dtype)
+
+
+def _line_score(img: np.ndarray, params: "StripeParams", mask: np.ndarray | None = None) -> tuple[float, str]:
+    """(score, orientation): fraction of columns (rows) where the coarse search finds a ridge,
+    minus that fraction in the other direction; the orientation with the larger fraction."""
+    thr = params.min_contrast_dn * _dn_scale(img.dtype)
+    fh = float(np.mean(_coarse(img, params, mask).contrast >= thr))
+    fv = float(np.mean(_coarse(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T)).contrast >= thr))
+    if params.orientation == "horizontal":
+        return fh - fv, "horizontal"
+    if params.orientation == "vertical":
+        return fv - fh, "vertical"
+    return abs(fh - fv), ("vertical" if fv > fh else "horizontal")
 
 
 def _dn_scale(dtype: np.dtype) -> float:
@@ -378,7 +387,7 @@ def _steger(rx, ry, rxx, rxy, ryy):
     tr = 0.5 * (rxx + ryy)
     dif = 0.5 * (rxx - ryy)
     root = np.sqrt(dif * dif + rxy * rxy)
-    lam = tr - root  # most negative eigenvalue
+    lam = tr - root  # most negative eigenvalue (across the line)
     # eigenvector of [[rxx, rxy], [rxy, ryy]] for lam, the numerically stable of the two forms
     ax, ay = rxy, lam - rxx
     bx, by = lam - ryy, rxy
@@ -392,7 +401,10 @@ def _steger(rx, ry, rxx, rxy, ryy):
     ny = np.where(degenerate, 1.0, ny / nn)
     neg = lam < 0
     t = np.divide(-(rx * nx + ry * ny), lam, out=np.full(lam.shape, np.inf, lam.dtype), where=neg)
-    return t * nx, t * ny, nx, ny, lam
+    with np.errstate(invalid="ignore"):
+        tnx = np.where(neg, t * nx, np.inf)
+        tny = np.where(neg, t * ny, np.inf)
+    return tnx, tny, nx, ny, lam
 
 
 # =========================================================================== main
@@ -409,7 +421,7 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
         StripePoints (u, v px; see the module docstring for the other fields).
     """
     params = (params or StripeParams()).validated()
-    img, chan = intensity_image(image, params.channel)
+    img, chan = intensity_image(image, params.channel, params)
     if img.dtype not in (np.uint8, np.uint16):
         img = np.clip(np.rint(img), 0, 65535).astype(np.uint16 if float(np.max(img)) > 255 else np.uint8)
     if mask is not None:
@@ -438,14 +450,12 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
 
 
 def _pick_orientation(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> str:
-    thr = params.min_contrast_dn * _dn_scale(img.dtype)
-    ch = _coarse(img, params, mask)
-    cv_ = _coarse(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T))
-    fh = np.mean(ch.contrast >= thr)
-    fv = np.mean(cv_.contrast >= thr)
-    return "vertical" if fv > fh else "horizontal"
+    return _line_score(img, params, mask)[1]
 
 
+#: a line's second derivative along it is small against the one across; at the X-corners of a
+#: chessboard (saddles) and on spots (blobs) both are large: rejected above this ratio
+MAX_EIGEN_RATIO = 0.6
 SIGMA_FIRST_PX = 2.0          #: kernel scale of the 1-D stage (and of auto mode's width measurement)
 SIGMA_AUTO_RANGE = (2.0, 3.0)  #: auto sigma = clip(width + 0.5, *range)
 
@@ -568,6 +578,7 @@ def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: f
         rows0 = row1 - 1
     rx, ry, rxx, rxy, ryy = _hessian_at(colsT, rows0, cols, n_out, K, kernels)
     tnx, tny, nx, ny, lam = _steger(rx, ry, rxx, rxy, ryy)
+    lam_along = rxx + ryy - lam  # the other eigenvalue: ~0 along a line, comparable at corners and blobs
     # stripe width along the column (stage-1 scale removed), then across the line
     w_col = np.sqrt(np.maximum(S_col**2 - s1 * s1 - 1.0 / 6.0, 0.0))[None, :]
     w_n = np.where(np.abs(ny) > 0.3, np.abs(ny) * w_col, w_col)  # steep: the column width is a poor proxy
@@ -582,7 +593,8 @@ def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: f
         tnx, tny = tnx * corr, tny * corr
     contrast = -lam * S_n * S_n
     prow_all = rows0[None, :] + np.arange(n_out)[:, None]
-    ok = (np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (lam < 0) & (contrast >= min_c) & (prow_all >= 0) & (prow_all < H)
+    ok = ((np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (lam < 0) & (contrast >= min_c) & (prow_all >= 0)
+          & (prow_all < H) & (np.abs(lam_along) <= MAX_EIGEN_RATIO * np.abs(lam)))
 
     if params.all_points:
         m_idx, c_idx = np.nonzero(ok)

@@ -191,6 +191,11 @@ class SerialLink:
         return s
 
     @property
+    def pending(self) -> int:
+        """Measurements waiting to be sent."""
+        return self._q.qsize()
+
+    @property
     def connected(self) -> bool:
         return self._s.connected
 
@@ -334,6 +339,7 @@ class SerialLink:
                 f, kind = self.gate.offset(m, now, self._t_us(m.t_capture))
                 if not self._send(f, kind, m.t_capture, m.index):
                     continue
+                k = 0
                 while self._ser is not None:  # drain a burst without waiting
                     try:
                         m = self._q.get_nowait()
@@ -341,6 +347,9 @@ class SerialLink:
                         break
                     f, kind = self.gate.offset(m, time.perf_counter(), self._t_us(m.t_capture))
                     self._send(f, kind, m.t_capture, m.index)
+                    k += 1
+                    if k % 16 == 0 and self._ser is not None:
+                        self._read_acks()
             elif now - self._last_send_t >= hb_period:
                 with self._lock:
                     active, last = self._active, self._last_measure_t

@@ -19,8 +19,8 @@ What the paper lacks, added here:
   rejected values, a confirmation count before a fresh track is trusted, and the alpha-beta
   smoothing. Its **added latency**: none in steady state for a constant or constantly drifting
   deviation (a type-2 tracker has zero lag on ramps); after a step, the output reaches 90 % of
-  the step in ``step_response_frames()`` frames (3 frames with the defaults alpha 0.5,
-  beta 0.1, i.e. 30 ms at 100 frames/s). ``mode="none"`` turns the smoothing off (zero added
+  the step ``step_response_frames()`` frames later than an unfiltered output would (2 frames
+  with the defaults alpha 0.5, beta 0.1, i.e. 20 ms at 100 frames/s, 133 ms at 15 frames/s). ``mode="none"`` turns the smoothing off (zero added
   latency, gate and confirmation kept).
 """
 from __future__ import annotations
@@ -199,8 +199,8 @@ class DeviationFilter:
 
 
 def step_response_frames(params: FilterParams = FilterParams(), level: float = 0.9, step_mm: float = 0.1) -> int:
-    """Frames after a step of ``step_mm`` (inside the gate) until the output reaches ``level``
-    of it: the filter's added latency for a sudden change (0 when smoothing is off)."""
+    """Frames of added delay after a step of ``step_mm`` (inside the gate) before the output
+    reaches ``level`` of it (0: on the step's own frame, as with smoothing off)."""
     f = DeviationFilter(params)
     for i in range(10):
         f.update(i * 0.01, 0.0)

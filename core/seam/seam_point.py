@@ -14,7 +14,10 @@ margin):
 4. three-point curvature with n = 3 (Eq. 7-8, read with the usual typo corrected):
    x' = x[i+n] - x[i-n], x'' = x[i+n] + x[i-n] - 2 x[i] (same for y),
    k = |x' y'' - y' x''| / (x'^2 + y'^2)^(3/2);
-   the seam point is the pixel of maximum curvature: the tip of the gap (Fig. 16).
+   (with these undivided differences k is a quarter of the geometric curvature, whatever the
+   point spacing and n; ``three_point_curvature`` returns 4 k, i.e. 1/px, which leaves the
+   maximum where it is); the seam point is the pixel of maximum curvature: the tip of the gap
+   (Fig. 16).
 
 Beyond the paper: the tip is pixel-quantised, so the seam column is refined to sub-pixel by
 a line fitted to the black-hat-weighted centre of the gap in the rows just below the tip,
@@ -58,7 +61,8 @@ def three_point_curvature(points: np.ndarray, n: int = 3) -> np.ndarray:
         points: (m, 2) ordered (x, y) px of an open contour.
         n: point spacing (3 in the paper). The first and last n points get 0.
     Returns:
-        (m,) curvature in 1/px.
+        (m,) curvature in 1/px (4 x the paper's expression, which is the curvature / 4); 1/R on
+        a circle of radius R.
     """
     p = np.asarray(points, np.float64)
     m = len(p)
@@ -72,7 +76,7 @@ def three_point_curvature(points: np.ndarray, n: int = 3) -> np.ndarray:
     ypp = y[2 * n:] + y[:-2 * n] - 2 * y[n:-n]
     den = (xp * xp + yp * yp) ** 1.5
     with np.errstate(divide="ignore", invalid="ignore"):
-        k[n:-n] = np.where(den > 0, np.abs(xp * ypp - yp * xpp) / den, 0.0)
+        k[n:-n] = np.where(den > 0, 4.0 * np.abs(xp * ypp - yp * xpp) / den, 0.0)
     return k
 
 

@@ -567,7 +567,7 @@ def make_board_scene(
     hold_frames: int = 12,
     move_frames: int = 10,
     fps: float = 10.0,
-    supersample: int = 2,
+    supersample: int = 1,
     tilt_deg: tuple[float, float] = (5.0, 40.0),
     read_noise_dn: float = 1.5,
     blur_sigma_px: float = 0.6,
@@ -578,7 +578,8 @@ def make_board_scene(
 ) -> BoardScene:
     """Build a hand-held board scene (see ``BoardScene``). ``spec`` may be a TargetSpec, a
     standard target name or a definition path; default ``chessboard_9x6_7mm`` (fits the paper's
-    25 mm profile camera at 300-600 mm)."""
+    25 mm profile camera at 300-600 mm). ``supersample`` defaults to 1 for live speed: the
+    albedo is area-filtered per sample, so edges stay at their exact sub-pixel position."""
     camera = camera or CameraModel.paper_default()
     if spec is None:
         spec = DEFAULT_SIM_TARGET

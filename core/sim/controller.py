@@ -48,7 +48,8 @@ class ControllerStats:
 def _open_serial(port: str, baud: int):
     import serial
 
-    return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0.2)
+    # non-blocking writes: acknowledgements wait in ``_pending`` when the line is busy
+    return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0)
 
 
 class VirtualController:
@@ -82,6 +83,8 @@ class VirtualController:
         self._ser = None
         self._status = 0
         self._decoder = StreamDecoder(framing)
+        self._pending = bytearray()
+        self.acks_dropped = 0
 
     def start(self) -> "VirtualController":
         if self._thread is None:
@@ -112,6 +115,7 @@ class VirtualController:
 
     # ------------------------------------------------------------------ thread
     def _close(self) -> None:
+        self._pending = bytearray()
         ser, self._ser = self._ser, None
         if ser is not None:
             try:
@@ -136,7 +140,7 @@ class VirtualController:
                     self._stop.wait(self.reconnect_s)
                     continue
             try:
-                data = self._ser.read(4096)
+                data = self._ser.read(max(1, self._ser.in_waiting))
             except Exception as exc:  # noqa: BLE001 - the port vanished
                 with self._lock:
                     self._s.last_error = str(exc)
@@ -160,8 +164,14 @@ class VirtualController:
                                                    self._status), self.framing))
                     self._status = 0
             if acks:
+                if len(self._pending) > 65536:  # the sensor is not reading: drop whole acks
+                    self.acks_dropped += len(acks)
+                else:
+                    self._pending += b"".join(acks)
+            if self._pending:
                 try:
-                    self._ser.write(b"".join(acks))
+                    n = self._ser.write(bytes(self._pending))
+                    del self._pending[:n or 0]
                 except Exception as exc:  # noqa: BLE001
                     with self._lock:
                         self._s.last_error = str(exc)
@@ -218,3 +228,67 @@ def wait_for(predicate, timeout: float = 5.0, period: float = 0.01) -> bool:
             return True
         time.sleep(period)
     return bool(predicate())
+
+
+class PtyPair:
+    """A connected pair of pseudo-terminals made by ``socat`` (the virtual serial cable).
+
+        with PtyPair() as (sensor_end, controller_end): ...
+
+    ``restart()`` brings the pair back on the same paths after ``kill()`` (a cable pulled and
+    plugged back in).
+    """
+
+    def __init__(self, folder: str | None = None) -> None:
+        import shutil
+        import tempfile
+        from pathlib import Path
+
+        from core.errors import InputError
+
+        if shutil.which("socat") is None:
+            raise InputError("socat is not installed; it makes the virtual serial cable of the simulated "
+                             "controller (apt-get install socat), or give a real --port.")
+        self._own_dir = folder is None
+        self.dir = Path(folder or tempfile.mkdtemp(prefix="weldscope-pty-"))
+        self.a, self.b = str(self.dir / "sensor"), str(self.dir / "controller")
+        self.proc = None
+        self.restart()
+
+    def restart(self, timeout: float = 5.0) -> None:
+        import os
+        import subprocess
+
+        from core.errors import InputError
+
+        self.kill()
+        for p in (self.a, self.b):
+            if os.path.lexists(p):
+                os.unlink(p)
+        self.proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={self.a}", f"pty,raw,echo=0,link={self.b}"],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if not wait_for(lambda: os.path.exists(self.a) and os.path.exists(self.b), timeout):
+            self.kill()
+            raise InputError("socat did not create the virtual serial pair")
+
+    def kill(self) -> None:
+        if self.proc is not None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(3)
+            except Exception:  # noqa: BLE001
+                self.proc.kill()
+            self.proc = None
+
+    def close(self) -> None:
+        import shutil
+
+        self.kill()
+        if self._own_dir:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+    def __enter__(self) -> tuple[str, str]:
+        return self.a, self.b
+
+    def __exit__(self, *exc) -> None:
+        self.close()

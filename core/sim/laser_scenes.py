@@ -227,11 +227,15 @@ class LightPlaneScene:
         T = self.poses[k]
         alb_fn = target_albedo(spec)
         wall_level = 0.08
-        board = render_plane(cam, T, alb_fn, supersample=2, background=wall_level, illumination=self.board_light)
+        # a second camera object keeps its own 2x ray-map cache (CameraModel caches one factor at a time)
+        if not hasattr(self, "_cam_ss2"):
+            self._cam_ss2 = type(cam)(cam.K.copy(), cam.dist.copy(), cam.size, cam.camera_id)
+        board = render_plane(self._cam_ss2, T, alb_fn, supersample=2, background=wall_level,
+                             illumination=self.board_light)
         # laser on the board: a flat height grid in a board frame whose +z faces the camera
         T_flip = T @ make_T(rot_x(np.pi), np.zeros(3))
         sx0, sy0, sx1, sy1 = spec.sheet_extent_mm()
-        dx = 0.02
+        dx = 0.05
         xs = np.arange(sx0 - 1, sx1 + 1 + dx, dx)
         yfs = np.arange(-sy1 - 1, -sy0 + 1 + dx, dx)
         xx, yy = np.meshgrid(xs, yfs)

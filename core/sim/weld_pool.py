@@ -161,9 +161,11 @@ class WeldPoolScene:
         t = index / self.nominal_fps
         k = np.arange(self.look.tracers)
         rng = np.random.default_rng(self.seed * 7919 + 17)
-        rho0 = rng.uniform(0.35, 0.7, len(k))
-        phi0 = rng.uniform(0, 2 * np.pi, len(k))
-        phi = phi0 + 0.8 * t
+        # Deep in the pool, in its rear half (behind the arc), like the paper's tracers (z ~ -1.2
+        # to -1.4 mm); they drift slowly with the flow.
+        rho0 = rng.uniform(0.15, 0.4, len(k))
+        phi0 = rng.uniform(np.deg2rad(110), np.deg2rad(250), len(k))
+        phi = phi0 + 0.25 * np.sin(2 * np.pi * t / 0.9 + k)
         x, y = _polar_to_xy(s, rho0, phi)
         return np.column_stack([x, y, self.height(x, y, index)])
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import threading
+
 import cv2
 import numpy as np
 from scipy.spatial import cKDTree
@@ -45,10 +47,10 @@ class DetectorConfig:
     surf_octaves: int = 2
     surf_init_step: int = 1
     brisk_threshold: int = 18
-    brisk_octaves: int = 2
-    kaze_threshold: float = 0.0008
-    kaze_octaves: int = 2
-    kaze_sublevels: int = 3
+    brisk_octaves: int = 0
+    kaze_threshold: float = 0.0005
+    kaze_octaves: int = 1
+    kaze_sublevels: int = 4
     merge_px: float = 1.5
     max_per_detector: int | None = 3000
 
@@ -71,6 +73,22 @@ class Keypoints:
     def select(self, idx: np.ndarray) -> "Keypoints":
         return Keypoints(self.uv_px[idx], self.sigma_px[idx], self.detector[idx], self.response[idx],
                          dict(self.counts), dict(self.seconds))
+
+
+_LOCAL = threading.local()
+
+
+def _cv_detector(kind: str, *params) -> cv2.Feature2D:
+    """Per-thread cache of OpenCV detectors (BRISK_create builds its sampling pattern, ~25 ms;
+    a detector object is not shared between threads)."""
+    cache = _LOCAL.__dict__.setdefault("detectors", {})
+    key = (kind,) + params
+    if key not in cache:
+        if kind == "kaze":
+            cache[key] = cv2.xfeatures2d.KAZE_create(threshold=params[0], nOctaves=params[1], nOctaveLayers=params[2])
+        else:
+            cache[key] = cv2.xfeatures2d.BRISK_create(thresh=params[0], octaves=params[1])
+    return cache[key]
 
 
 def _cv_points(kps: list, det_id: int, x0: int, y0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,15 +133,14 @@ def detect(grey: np.ndarray, mask: np.ndarray | None = None, roi: tuple[int, int
         secs["surf"] = time.perf_counter() - t
     if cfg.kaze and min(crop.shape) > 40:
         t = time.perf_counter()
-        det = cv2.xfeatures2d.KAZE_create(threshold=cfg.kaze_threshold, nOctaves=cfg.kaze_octaves,
-                                          nOctaveLayers=cfg.kaze_sublevels)
+        det = _cv_detector("kaze", float(cfg.kaze_threshold), int(cfg.kaze_octaves), int(cfg.kaze_sublevels))
         uv, s, r = _cv_points(list(det.detect(crop, mcrop)), KAZE, x0, y0)
         uv, s, r = _strongest(uv, s, r, cfg.max_per_detector)
         parts.append((uv, s, np.full(len(uv), KAZE), r))
         secs["kaze"] = time.perf_counter() - t
     if cfg.brisk and min(crop.shape) > 40:
         t = time.perf_counter()
-        det = cv2.xfeatures2d.BRISK_create(thresh=cfg.brisk_threshold, octaves=cfg.brisk_octaves)
+        det = _cv_detector("brisk", int(cfg.brisk_threshold), int(cfg.brisk_octaves))
         uv, s, r = _cv_points(list(det.detect(crop, mcrop)), BRISK, x0, y0)
         uv, s, r = _strongest(uv, s, r, cfg.max_per_detector)
         parts.append((uv, s, np.full(len(uv), BRISK), r))

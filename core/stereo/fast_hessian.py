@@ -113,28 +113,77 @@ class _Sampler:
 def hessian_layer(sampler: _Sampler, size: int, step: int) -> tuple[np.ndarray, np.ndarray]:
     """det(H) and the Laplacian sign for filter ``size`` on the grid of ``step`` px.
 
+    The box sums of the layout in the module docstring are taken from the integral image in two
+    passes: first the difference of two integral rows (a band of image rows, every column), then
+    the difference of two columns of that band; bands shared by two boxes are computed once.
+    The row bands are exact in float64 and small enough after the first difference for float32.
     Responses whose filter leaves the image are 0.
     """
     l = size // 3
     b = (size - 1) // 2
-    inv_area = 1.0 / (size * size)
+    p = sampler.pad
+    ii = sampler.ii
+    hs = (sampler.h + step - 1) // step
+    ws = (sampler.w + step - 1) // step
+    H, W = hs * step, ws * step
+
+    def rows(dr: int) -> np.ndarray:        # ii at rows r + dr of every sample row, all columns
+        return ii[p + dr:p + dr + H:step, :]
+
+    def cols(band: np.ndarray, dc: int) -> np.ndarray:
+        return band[:, p + dc:p + dc + W:step]
+
+    def rows_t(band: np.ndarray, dr: int) -> np.ndarray:
+        return band[p + dr:p + dr + H:step, :]
+
+    def colsel(dc: int) -> np.ndarray:      # ii at columns c + dc of every sample column, all rows
+        return ii[:, p + dc:p + dc + W:step]
+
+    # Dxx: rows r-l+1 .. r+l-1; full box cols c-b .. c+b, middle lobe cols c-l//2 .. c+l//2
+    band = (rows(l) - rows(-l + 1)).astype(np.float32)
+    dxx = (cols(band, b + 1) - cols(band, -b)) - 3.0 * (cols(band, l // 2 + 1) - cols(band, -(l // 2)))
+    # Dyy: the same transposed
+    band = (colsel(l) - colsel(-l + 1)).astype(np.float32)
+    dyy = (rows_t(band, b + 1) - rows_t(band, -b)) - 3.0 * (rows_t(band, l // 2 + 1) - rows_t(band, -(l // 2)))
+    # Dxy: l x l boxes above (rows r-l .. r-1) / below (r+1 .. r+l), left (c-l .. c-1) / right (c+1 .. c+l)
+    top = (rows(0) - rows(-l)).astype(np.float32)
+    bot = (rows(l + 1) - rows(1)).astype(np.float32)
+    tl = cols(top, 0) - cols(top, -l)
+    tr = cols(top, l + 1) - cols(top, 1)
+    bl = cols(bot, 0) - cols(bot, -l)
+    br = cols(bot, l + 1) - cols(bot, 1)
+    dxy = (tr + bl) - (tl + br)
+    inv_area = np.float32(1.0 / (size * size))
+    dxx *= inv_area
+    dyy *= inv_area
+    dxy *= inv_area
+    det = dxx * dyy - np.float32(0.81) * dxy * dxy
+    lap = np.where(dxx + dyy >= 0, 1, -1).astype(np.int8)
+    # Invalidate samples whose filter reaches outside the image.
+    rr = np.arange(hs) * step
+    cc = np.arange(ws) * step
+    bad_r = (rr - b - 1 < 0) | (rr + b + 1 > sampler.h - 1)
+    bad_c = (cc - b - 1 < 0) | (cc + b + 1 > sampler.w - 1)
+    det[bad_r, :] = 0.0
+    det[:, bad_c] = 0.0
+    return det, lap
+
+
+def _reference_layer(sampler: _Sampler, size: int, step: int) -> np.ndarray:
+    """det(H) by eight independent box sums (OpenSURF's formulation; used by the tests)."""
+    l = size // 3
+    b = (size - 1) // 2
     dxx = sampler.box(-l + 1, -b, 2 * l - 1, size, step) - 3.0 * sampler.box(-l + 1, -(l // 2), 2 * l - 1, l, step)
     dyy = sampler.box(-b, -l + 1, size, 2 * l - 1, step) - 3.0 * sampler.box(-(l // 2), -l + 1, l, 2 * l - 1, step)
     dxy = (sampler.box(-l, 1, l, l, step) + sampler.box(1, -l, l, l, step)
            - sampler.box(-l, -l, l, l, step) - sampler.box(1, 1, l, l, step))
-    dxx *= inv_area
-    dyy *= inv_area
-    dxy *= inv_area
-    det = dxx * dyy - 0.81 * dxy * dxy
-    lap = np.where(dxx + dyy >= 0, 1, -1).astype(np.int8)
-    # Invalidate samples whose filter reaches outside the image.
-    rows = np.arange(det.shape[0]) * step
-    cols = np.arange(det.shape[1]) * step
-    bad_r = (rows - b - 1 < 0) | (rows + b + 1 > sampler.h - 1)
-    bad_c = (cols - b - 1 < 0) | (cols + b + 1 > sampler.w - 1)
-    det[bad_r, :] = 0.0
-    det[:, bad_c] = 0.0
-    return det.astype(np.float32), lap
+    a = 1.0 / (size * size)
+    det = (dxx * a) * (dyy * a) - 0.81 * (dxy * a) ** 2
+    rr = np.arange(det.shape[0]) * step
+    cc = np.arange(det.shape[1]) * step
+    det[(rr - b - 1 < 0) | (rr + b + 1 > sampler.h - 1), :] = 0.0
+    det[:, (cc - b - 1 < 0) | (cc + b + 1 > sampler.w - 1)] = 0.0
+    return det
 
 
 def detect_fast_hessian(

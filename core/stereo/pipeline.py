@@ -45,7 +45,7 @@ from core.stereo.ransac import (
 )
 from core.stereo.surface import PoolSurface, SurfaceConfig, reconstruct_surface
 from core.stereo.triangulate import (
-    PresetTriangulator, Triangulator, parallax_px_per_mm, reference_homography,
+    PresetTriangulator, Triangulator, parallax_px_per_mm, reference_homography, triangulator_for,
 )
 
 
@@ -406,9 +406,9 @@ def _mm_per_px(uv: np.ndarray, xyz: np.ndarray) -> float:
 
 def reconstruct_pool(left: np.ndarray, right: np.ndarray, calibration, config: PoolConfig | None = None,
                      progress: Progress | None = None) -> PoolResult:
-    """One-shot convenience: ``calibration`` is a PresetStereoCalibration or a Triangulator."""
-    tri = calibration if hasattr(calibration, "plane_pairs") else PresetTriangulator(calibration)
-    rec = PoolReconstructor(tri, config)
+    """One-shot convenience: ``calibration`` is a preset or classical stereo calibration, or a
+    Triangulator."""
+    rec = PoolReconstructor(triangulator_for(calibration), config)
     try:
         return rec.reconstruct(left, right, progress)
     finally:

@@ -74,6 +74,18 @@ def to_bgr8(image: np.ndarray, what: str = "image") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
+def _otsu(hist: np.ndarray) -> float:
+    """Otsu's threshold of a 256-bin histogram (maximum between-class variance)."""
+    p = hist.astype(float) / max(float(hist.sum()), 1.0)
+    omega = np.cumsum(p)
+    mu = np.cumsum(p * np.arange(256))
+    mu_t = mu[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sb = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
+    sb = np.nan_to_num(sb, nan=0.0, posinf=0.0)
+    return float(np.argmax(sb))
+
+
 def preprocess(
     image: np.ndarray,
     saturation_dn: int = 250,
@@ -95,16 +107,18 @@ def preprocess(
     bgr = to_bgr8(image, what)
     h, w = bgr.shape[:2]
     grey0 = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-    sat = (bgr.max(axis=2) >= saturation_dn)
+    b, g, r = cv2.split(bgr)
+    sat = cv2.max(cv2.max(b, g), r) >= saturation_dn
     if glare_dilate_px > 0 and sat.any():
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * glare_dilate_px + 1, 2 * glare_dilate_px + 1))
         glare = cv2.dilate(sat.astype(np.uint8), k) > 0
     else:
         glare = sat
     # 1. grey-level transformation (stretch on unsaturated pixels, gamma)
-    hist = np.bincount(grey0[~sat].ravel(), minlength=256).astype(float)
+    unsat_mask = (~sat).astype(np.uint8)
+    hist = cv2.calcHist([grey0], [0], unsat_mask, [256], [0, 256]).ravel().astype(float)
     if hist.sum() == 0:
-        hist = np.bincount(grey0.ravel(), minlength=256).astype(float)
+        hist = cv2.calcHist([grey0], [0], None, [256], [0, 256]).ravel().astype(float)
     cdf = np.cumsum(hist) / max(hist.sum(), 1.0)
     lo = float(np.searchsorted(cdf, 0.01))
     hi = float(np.searchsorted(cdf, 0.995))
@@ -119,12 +133,8 @@ def preprocess(
     # Otsu on the unsaturated pixels only (the arc would otherwise take the threshold); the
     # glare itself belongs to the bright region (the arc stands on the pool).
     blur = cv2.GaussianBlur(grey0, (0, 0), 3.0)
-    unsat = blur[~glare]
-    if unsat.size >= 16:
-        thr, _ = cv2.threshold(np.ascontiguousarray(unsat.reshape(1, -1)), 0, 255,
-                               cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    else:
-        thr = 127.0
+    hb = cv2.calcHist([blur], [0], (~glare).astype(np.uint8), [256], [0, 256]).ravel()
+    thr = _otsu(hb) if hb.sum() >= 16 else 127.0
     bright = (((blur > thr) | glare).astype(np.uint8)) * 255
     bright = cv2.morphologyEx(bright, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)

@@ -10,14 +10,20 @@
   residual), which removes the remaining mismatches and spatter droplets that sit above the
   surface. Where the nearest point is farther than ``max_gap_mm`` nothing is estimated (NaN): no
   surface is invented over gaps.
-* **Pool centre**: the point of the cloud with the smallest smoothed z, (x0, y0, z0).
-* **Symmetric completion**: the grid is laid out symmetrically about y = y0 and every node with
-  no estimate takes the value of its mirror node (x, 2 y0 - y) when that one has one; those nodes
-  are flagged ``completed``.
+* **Pool centre and symmetry plane**: the paper takes the point of the cloud with the smallest
+  z, (x0, y0, z0), and mirrors about y = y0. The bottom of a pool is flat, so that single point
+  wanders by a few tenths of a mm with the noise (and a hidden part of the bottom biases it);
+  here it only starts the search: y0 is the plane within ``symmetry_search_mm`` about which the
+  measured surface is most symmetric (least mean |z(x, y) - z(x, 2 y0 - y)|), and (x0, z0) the
+  lowest point of the surface profile along y = y0.
+* **Symmetric completion**: the LOWESS grid is resampled onto a grid symmetric about y = y0 and
+  every node with no estimate takes the value of its mirror node (x, 2 y0 - y) when that one has
+  one; those nodes are flagged ``completed``.
 * **Measures**: depth = plate level - z0 (the plate level is the world z = 0 of the preset
   calibration by default: the technician sets the red origin dot at the plate surface, as in the
-  paper, whose tracer heights are absolute z); width = 2 max |y - y0| and length = x extent of
-  the robust pool points (those inside the pool region of the image).
+  paper, whose tracer heights are absolute z); width = 2 max |y - y0| (symmetric, like the
+  completion) and length = x extent of the robust pool points (those inside the pool region of
+  the image).
 * **Mesh**: two triangles per grid cell whose four corners have heights.
 
 Frame: the preset world frame (x along the weld, y across, z up), mm.
@@ -34,10 +40,12 @@ from scipy.spatial import cKDTree
 class SurfaceConfig:
     window_px: float = 6.0          #: LOWESS window (paper: 6 px), converted with mm_per_px
     min_points: int = 10            #: the bandwidth covers at least this many points
+    degree: int = 1                 #: local polynomial degree (1 linear, 2 quadratic)
     robust_iterations: int = 2
-    grid_mm: float = 0.1            #: node spacing of the surface grid
-    max_gap_mm: float = 0.8         #: no estimate farther than this from every point
+    grid_mm: float = 0.15           #: node spacing of the surface grid
+    max_gap_mm: float = 0.5         #: no estimate farther than this from every point
     plate_z_mm: float = 0.0         #: world z of the plate surface (depth reference)
+    symmetry_search_mm: float = 1.5 #: the symmetry plane is searched this far around the lowest point
     symmetric_completion: bool = True
     max_grid_nodes: int = 400_000
 
@@ -114,6 +122,22 @@ class PoolSurface:
         return float(np.isfinite(self.z_mm).mean()) if self.z_mm.size else 0.0
 
 
+@dataclass
+class Neighbourhoods:
+    """k nearest points of every query (distances (Q, k), indices (Q, k)), reusable across the
+    robust iterations of LOWESS (same points, new weights)."""
+
+    dist: np.ndarray
+    idx: np.ndarray
+
+    @classmethod
+    def build(cls, tree: cKDTree, query_xy: np.ndarray, k: int, n_points: int,
+              max_gap: float = np.inf) -> "Neighbourhoods":
+        k = int(min(n_points, k))
+        dist, idx = tree.query(np.asarray(query_xy, float).reshape(-1, 2), k=k)
+        return cls(np.asarray(dist).reshape(len(query_xy), -1), np.asarray(idx).reshape(len(query_xy), -1))
+
+
 def lowess_2d(
     pts_xy: np.ndarray,
     z: np.ndarray,
@@ -123,11 +147,15 @@ def lowess_2d(
     weights: np.ndarray | None = None,
     max_gap_mm: float = np.inf,
     tree: cKDTree | None = None,
+    nbrs: Neighbourhoods | None = None,
+    degree: int = 1,
 ) -> np.ndarray:
-    """Local linear regression of z(x, y) at the query points (Q, 2) -> (Q,) (NaN: no support).
+    """Local linear (``degree`` 1) or quadratic (2) regression of z(x, y) at the query points
+    (Q, 2) -> (Q,) (NaN: no support).
 
     Tricube kernel of bandwidth h = max(window_mm, distance to the min_points-th neighbour);
-    ``weights`` (N,) multiply the kernel (robustness weights).
+    ``weights`` (N,) multiply the kernel (robustness weights). Units are whatever the
+    coordinates are in (mm for the surface, px for image fields).
     """
     P = np.asarray(pts_xy, float)
     Q = np.asarray(query_xy, float).reshape(-1, 2)
@@ -137,33 +165,107 @@ def lowess_2d(
     if n < 3 or len(Q) == 0:
         return out
     w_pt = np.ones(n) if weights is None else np.asarray(weights, float)
-    tree = tree or cKDTree(P)
-    k = int(min(n, max(min_points, 3) * 3))
-    dist, idx = tree.query(Q, k=k)
-    dist = dist.reshape(len(Q), -1)
-    idx = idx.reshape(len(Q), -1)
+    if nbrs is None:
+        tree = tree or cKDTree(P)
+        nbrs = Neighbourhoods.build(tree, Q, 2 * max(min_points, 3), n)
+    dist, idx = nbrs.dist, nbrs.idx
     kk = min(max(min_points, 3), dist.shape[1]) - 1
     h = np.maximum(window_mm, dist[:, kk]) * 1.0001
-    u = np.clip(dist / h[:, None], 0, 1)
+    u = np.minimum(dist / h[:, None], 1.0)
     w = (1 - u**3) ** 3 * w_pt[idx]
     dx = P[idx, 0] - Q[:, :1]
     dy = P[idx, 1] - Q[:, 1:2]
     zz = z[idx]
-    # weighted normal equations of z = a + b dx + c dy
-    S0, Sx, Sy = w.sum(1), (w * dx).sum(1), (w * dy).sum(1)
-    Sxx, Syy, Sxy = (w * dx * dx).sum(1), (w * dy * dy).sum(1), (w * dx * dy).sum(1)
-    Sz, Sxz, Syz = (w * zz).sum(1), (w * dx * zz).sum(1), (w * dy * zz).sum(1)
-    A = np.stack([np.stack([S0, Sx, Sy], -1), np.stack([Sx, Sxx, Sxy], -1), np.stack([Sy, Sxy, Syy], -1)], -2)
-    bvec = np.stack([Sz, Sxz, Syz], -1)
-    det = np.linalg.det(A)
-    good = (np.abs(det) > 1e-12 * np.maximum(S0, 1e-12) ** 3) & (S0 > 1e-9) & (dist[:, 0] <= max_gap_mm)
-    if good.any():
-        sol = np.linalg.solve(A[good], bvec[good][..., None])[..., 0]
-        out[good] = sol[:, 0]
-    # where the plane is ill-conditioned (collinear neighbours) fall back to the weighted mean
-    mean_ok = ~good & (S0 > 1e-9) & (dist[:, 0] <= max_gap_mm)
-    out[mean_ok] = Sz[mean_ok] / S0[mean_ok]
+    support = (w.sum(1) > 1e-9) & (dist[:, 0] <= max_gap_mm)
+    if degree == 2:
+        B = np.stack([np.ones_like(dx), dx, dy, dx * dx, dx * dy, dy * dy], -1)   # (Q, k, 6)
+        Bw = B * w[..., None]
+        A = np.einsum("qki,qkj->qij", Bw, B)
+        rhs = np.einsum("qki,qk->qi", Bw, zz)
+        tr = np.trace(A, axis1=1, axis2=2)
+        A += (1e-9 * tr)[:, None, None] * np.eye(6)
+        okq = support & ((w > 0).sum(1) >= 6)
+        out = np.full(len(Q), np.nan)
+        if okq.any():
+            sol = np.linalg.solve(A[okq], rhs[okq][..., None])[..., 0]
+            out[okq] = sol[:, 0]
+        # fall back to the local linear fit where the quadratic is under-determined
+        lin = support & ~okq
+        if lin.any():
+            out[lin] = lowess_2d(P, z, Q[lin], window_mm, min_points, weights, max_gap_mm,
+                                 nbrs=Neighbourhoods(dist[lin], idx[lin]), degree=1)
+        return out
+    wx, wy = w * dx, w * dy
+    # weighted normal equations of z = a + b dx + c dy, solved by Cramer's rule
+    S0, Sx, Sy = w.sum(1), wx.sum(1), wy.sum(1)
+    Sxx, Syy, Sxy = (wx * dx).sum(1), (wy * dy).sum(1), (wx * dy).sum(1)
+    Sz, Sxz, Syz = (w * zz).sum(1), (wx * zz).sum(1), (wy * zz).sum(1)
+    det = S0 * (Sxx * Syy - Sxy * Sxy) - Sx * (Sx * Syy - Sxy * Sy) + Sy * (Sx * Sxy - Sxx * Sy)
+    num = Sz * (Sxx * Syy - Sxy * Sxy) - Sx * (Sxz * Syy - Sxy * Syz) + Sy * (Sxz * Sxy - Sxx * Syz)
+    scale = np.maximum(Sxx + Syy, 1e-30)
+    good = support & (np.abs(det) > 1e-9 * S0 * scale * scale / np.maximum(S0, 1e-12))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(good, num / det, np.where(support, Sz / np.maximum(S0, 1e-12), np.nan))
     return out
+
+
+def _resample_rows(y_src: np.ndarray, Z: np.ndarray, y_new: np.ndarray) -> np.ndarray:
+    """Linear interpolation of the grid rows at new y (NaN propagates; outside: NaN)."""
+    g = y_src[1] - y_src[0] if len(y_src) > 1 else 1.0
+    f = (np.asarray(y_new) - y_src[0]) / g
+    i0 = np.floor(f).astype(int)
+    t = (f - i0)[:, None]
+    ok = (i0 >= 0) & (i0 < len(y_src) - 1)
+    i0c = np.clip(i0, 0, max(len(y_src) - 2, 0))
+    if len(y_src) < 2:
+        return np.full((len(y_new), Z.shape[1]), np.nan)
+    out = (1 - t) * Z[i0c] + t * Z[i0c + 1]
+    out[~ok] = np.nan
+    # an exact hit on the last row
+    last = np.isclose(f, len(y_src) - 1)
+    out[last] = Z[-1]
+    return out
+
+
+def _symmetry_plane(x: np.ndarray, y: np.ndarray, Z: np.ndarray, y_start: float, search_mm: float) -> float:
+    """y0 minimising the mean |Z(x, y) - Z(x, 2 y0 - y)| over nodes measured on both sides."""
+    if len(y) < 5:
+        return y_start
+    g = y[1] - y[0]
+    cands = y_start + np.arange(-search_mm, search_mm + 1e-9, g / 2)
+    cost = np.full(len(cands), np.inf)
+    for k, y0 in enumerate(cands):  # ~60 candidates, each a vectorised grid comparison
+        M = _resample_rows(y, Z, 2 * y0 - y)
+        both = np.isfinite(M) & np.isfinite(Z) & (np.abs(y - y0)[:, None] > g)
+        if both.sum() >= max(30, 0.15 * np.isfinite(Z).sum()):
+            cost[k] = float(np.mean(np.abs(M[both] - Z[both])))
+    if not np.isfinite(cost).any():
+        return y_start
+    k = int(np.argmin(cost))
+    if 0 < k < len(cands) - 1 and np.all(np.isfinite(cost[k - 1:k + 2])):
+        c0, c1, c2 = cost[k - 1:k + 2]
+        den = c0 - 2 * c1 + c2
+        if den > 0:
+            return float(cands[k] + 0.5 * (c0 - c2) / den * (cands[1] - cands[0]))
+    return float(cands[k])
+
+
+def _lowest_on_line(x: np.ndarray, y: np.ndarray, Z: np.ndarray, y0: float, fallback: np.ndarray) -> np.ndarray:
+    """The lowest point (x0, y0, z0) of the surface profile along the symmetry line y = y0."""
+    prof = _resample_rows(y, Z, np.array([y0]))[0]
+    if not np.isfinite(prof).any():
+        return np.array([fallback[0], y0, fallback[2]])
+    j = int(np.nanargmin(prof))
+    # vertex of a parabola fitted to the profile within +-1 mm of its minimum (the flat bottom)
+    sel = np.isfinite(prof) & (np.abs(x - x[j]) <= 1.0)
+    if sel.sum() >= 7:
+        t = x[sel] - x[j]
+        c2, c1, c0 = np.polyfit(t, prof[sel], 2)
+        if c2 > 0:
+            tv = -c1 / (2 * c2)
+            if abs(tv) <= 1.0:
+                return np.array([x[j] + tv, y0, c0 + c1 * tv + c2 * tv * tv])
+    return np.array([x[j], y0, prof[j]])
 
 
 def reconstruct_surface(
@@ -193,9 +295,10 @@ def reconstruct_surface(
     tree = cKDTree(xy)
     wts = np.ones(n)
     zs = z.copy()
+    nb_pts = Neighbourhoods.build(tree, xy, 2 * max(cfg.min_points, 3), n)
     for it in range(cfg.robust_iterations + 1):
         # leave-in LOWESS at the points themselves (residuals for the robustness weights)
-        zs = lowess_2d(xy, z, xy, window, cfg.min_points, wts, tree=tree)
+        zs = lowess_2d(xy, z, xy, window, cfg.min_points, wts, nbrs=nb_pts, degree=cfg.degree)
         if it == cfg.robust_iterations:
             break
         r = z - zs
@@ -204,44 +307,57 @@ def reconstruct_surface(
         u = np.clip(r / (6.0 * s), -1, 1)
         wts = np.where(np.isfinite(u), (1 - u**2) ** 2, 0.0)
     good = (wts > 0.05) & np.isfinite(zs)
-    # pool centre: the lowest smoothed point
-    cand = np.flatnonzero(good & pool_mask) if np.any(good & pool_mask) else np.flatnonzero(good)
-    i0 = cand[np.argmin(zs[cand])]
-    centre = np.array([xy[i0, 0], xy[i0, 1], zs[i0]])
-    y0 = float(centre[1])
-    # grid symmetric about y0
+    # 1. LOWESS on a regular grid over the data
     g = cfg.grid_mm
     xs_pts, ys_pts = xy[good, 0], xy[good, 1]
     x_lo, x_hi = float(xs_pts.min()), float(xs_pts.max())
-    half = float(np.max(np.abs(ys_pts - y0))) if cfg.symmetric_completion else 0.0
-    y_lo, y_hi = (y0 - half, y0 + half) if cfg.symmetric_completion else (float(ys_pts.min()), float(ys_pts.max()))
+    y_lo, y_hi = float(ys_pts.min()), float(ys_pts.max())
     nx = int(np.floor((x_hi - x_lo) / g)) + 1
-    ky = int(np.ceil((y_hi - y0) / g)) if cfg.symmetric_completion else 0
-    if cfg.symmetric_completion:
-        y_axis = y0 + g * np.arange(-ky, ky + 1)
-    else:
-        y_axis = y_lo + g * np.arange(int(np.floor((y_hi - y_lo) / g)) + 1)
+    ny = int(np.floor((y_hi - y_lo) / g)) + 1
+    if nx * ny > cfg.max_grid_nodes:
+        s = np.sqrt(nx * ny / cfg.max_grid_nodes)
+        return reconstruct_surface(points_mm, mm_per_px, SurfaceConfig(**{**cfg.__dict__, "grid_mm": g * s}),
+                                   pool_mask if len(pool_mask) == len(points_mm) else None)
     x_axis = x_lo + g * np.arange(nx)
-    if nx * len(y_axis) > cfg.max_grid_nodes:
-        s = np.sqrt(nx * len(y_axis) / cfg.max_grid_nodes)
-        return reconstruct_surface(points_mm, mm_per_px, SurfaceConfig(**{**cfg.__dict__, "grid_mm": g * s}), pool_mask)
-    X, Y = np.meshgrid(x_axis, y_axis)
+    y1 = y_lo + g * np.arange(ny)
+    X, Y = np.meshgrid(x_axis, y1)
     q = np.column_stack([X.ravel(), Y.ravel()])
     gtree = cKDTree(xy[good])
-    zq = lowess_2d(xy[good], z[good], q, window, cfg.min_points, wts[good], cfg.max_gap_mm, tree=gtree)
-    Z = zq.reshape(X.shape)
-    measured = np.isfinite(Z)
-    completed = np.zeros_like(measured)
+    d1, _ = gtree.query(q, k=1, distance_upper_bound=cfg.max_gap_mm)   # nodes near a point only
+    near = np.isfinite(d1)
+    zq = np.full(len(q), np.nan)
+    if near.any():
+        zq[near] = lowess_2d(xy[good], z[good], q[near], window, cfg.min_points, wts[good], cfg.max_gap_mm,
+                             tree=gtree, degree=cfg.degree)
+    Z1 = zq.reshape(X.shape)
+    # 2. pool centre: the lowest smoothed point (the paper) ...
+    cand = np.flatnonzero(good & pool_mask) if np.any(good & pool_mask) else np.flatnonzero(good)
+    i0 = cand[np.argmin(zs[cand])]
+    lowest = np.array([xy[i0, 0], xy[i0, 1], zs[i0]])
+    # ... whose plane y = y0 is the symmetry plane; y0 is refined to the plane about which the
+    # measured surface is most symmetric (a lone lowest point wanders on the flat bottom)
+    y0 = _symmetry_plane(x_axis, y1, Z1, float(lowest[1]), cfg.symmetry_search_mm) if cfg.symmetric_completion else float(lowest[1])
+    centre = _lowest_on_line(x_axis, y1, Z1, y0, lowest)
+    # 3. symmetric grid about y0, filled from the mirror where unmeasured
     if cfg.symmetric_completion:
-        mirror = Z[::-1, :]
-        fill = ~measured & np.isfinite(mirror)
-        Z = np.where(fill, mirror, Z)
-        completed = fill
+        half = max(abs(y_hi - y0), abs(y0 - y_lo))
+        ky = int(np.ceil(half / g))
+        y_axis = y0 + g * np.arange(-ky, ky + 1)
+        Z = _resample_rows(y1, Z1, y_axis)
+        mirror = _resample_rows(y1, Z1, 2 * y0 - y_axis)
+        measured = np.isfinite(Z)
+        completed = ~measured & np.isfinite(mirror)
+        Z = np.where(completed, mirror, Z)
+    else:
+        y_axis, Z = y1, Z1
+        measured = np.isfinite(Z)
+        completed = np.zeros_like(measured)
     # measures
     pool_pts = good & pool_mask
     if pool_pts.sum() >= 3:
         px, py = xy[pool_pts, 0], xy[pool_pts, 1]
-        width = 2.0 * float(np.max(np.abs(py - y0)))
+        # symmetric about y0: a rim hidden on one side (arc glare) is completed by the other
+        width = 2.0 * float(np.max(np.abs(py - y0))) if cfg.symmetric_completion else float(py.max() - py.min())
         length = float(px.max() - px.min())
     else:
         width = length = float("nan")

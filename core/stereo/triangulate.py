@@ -6,9 +6,12 @@ Two implementations:
 * ``PresetTriangulator`` (the product path): the dot-matrix lookup of paper 002 section 3,
   ``core.calib.preset_stereo.PresetStereoCalibration.triangulate_ex`` (Eq. 1-5). Its residual
   |P' - P''| (mm) at the reconstructed plane is the consistency of a match with the cameras.
-* ``RigTriangulator`` (ground truth, for tests and benchmarks): the simulated rig's TRUE camera
-  models; pixels are undistorted and triangulated with ``cv2.triangulatePoints`` on the ideal
-  projection matrices; the residual is the distance between the two viewing rays (mm).
+* ``ModelTriangulator``: pinhole + distortion models with world poses; pixels are undistorted and
+  triangulated with ``cv2.triangulatePoints`` on the ideal projection matrices; the residual is
+  the distance between the two viewing rays (mm). ``RigTriangulator(rig)`` is this with the
+  simulated rig's TRUE models (ground truth, the stand-in before a calibration exists, and the
+  reference in tests and benchmarks); ``triangulator_for`` also wraps a classical stereo
+  calibration (``core.calib.classical_stereo``).
 
 Both also give the **reference-plane homography** ``H`` (left px -> right px) of a horizontal
 plane z = z_ref (the plate): the pipeline pre-warps the right image with it so that both
@@ -116,43 +119,83 @@ class PresetTriangulator:
         return L[ok], R[ok]
 
 
-class RigTriangulator:
-    """Ground-truth triangulation with the simulated rig's true camera models."""
+class ModelTriangulator:
+    """Triangulation with pinhole + distortion camera models and their world poses: the
+    simulated rig's TRUE models (ground truth) or a classical stereo calibration."""
 
-    def __init__(self, rig, name: str | None = None) -> None:
-        self.rig = rig
-        self.name = name or f"true model of {rig.name}"
-        self.image_size = tuple(rig.left.size)
+    def __init__(self, left, right, T_left_world: np.ndarray, T_right_world: np.ndarray, name: str) -> None:
+        from core.camera import invert_T
 
-    def _ideal(self, cam, uv: np.ndarray) -> np.ndarray:
+        self.left, self.right = left, right
+        self.T_left_world = np.asarray(T_left_world, float)
+        self.T_right_world = np.asarray(T_right_world, float)
+        self.T_world_left = invert_T(self.T_left_world)
+        self.T_world_right = invert_T(self.T_right_world)
+        self.P_left = left.K @ self.T_left_world[:3, :]
+        self.P_right = right.K @ self.T_right_world[:3, :]
+        self.name = name
+        self.image_size = tuple(left.size)
+
+    @staticmethod
+    def _ideal(cam, uv: np.ndarray) -> np.ndarray:
         xy = cam.normalize(uv)
         return xy @ cam.K[:2, :2].T + cam.K[:2, 2]
 
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from core.camera import apply_T
+
+        p = np.asarray(points_world, float).reshape(-1, 3)
+        return (self.left.project(apply_T(self.T_left_world, p)), self.right.project(apply_T(self.T_right_world, p)))
+
     def triangulate(self, uv_left: np.ndarray, uv_right: np.ndarray) -> TriangulatedPairs:
+        from core.camera import apply_T
+
         uv_l = np.asarray(uv_left, float).reshape(-1, 2)
         uv_r = np.asarray(uv_right, float).reshape(-1, 2)
         n = len(uv_l)
         if n == 0:
             return TriangulatedPairs(np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0))
-        il, ir = self._ideal(self.rig.left, uv_l), self._ideal(self.rig.right, uv_r)
-        Xh = cv2.triangulatePoints(self.rig.P_left, self.rig.P_right, il.T.copy(), ir.T.copy())
+        il, ir = self._ideal(self.left, uv_l), self._ideal(self.right, uv_r)
+        Xh = cv2.triangulatePoints(self.P_left, self.P_right, il.T.copy(), ir.T.copy())
         with np.errstate(divide="ignore", invalid="ignore"):
             xyz = (Xh[:3] / Xh[3]).T
-        # residual: distance between the two viewing rays
-        o1, o2 = self.rig.T_world_left[:3, 3], self.rig.T_world_right[:3, 3]
-        d1 = self.rig.left.rays(uv_l) @ self.rig.T_world_left[:3, :3].T
-        d2 = self.rig.right.rays(uv_r) @ self.rig.T_world_right[:3, :3].T
+        # residual: distance between the two viewing rays (mm)
+        o1, o2 = self.T_world_left[:3, 3], self.T_world_right[:3, 3]
+        d1 = self.left.rays(uv_l) @ self.T_world_left[:3, :3].T
+        d2 = self.right.rays(uv_r) @ self.T_world_right[:3, :3].T
         c = np.cross(d1, d2)
         cn = np.linalg.norm(c, axis=1)
         res = np.abs(np.einsum("ij,ij->i", np.broadcast_to(o2 - o1, c.shape), c)) / np.maximum(cn, 1e-12)
         valid = np.all(np.isfinite(xyz), 1)
-        zl, zr = self.rig.depth(np.nan_to_num(xyz))
-        valid &= (zl > 0) & (zr > 0)
+        safe = np.nan_to_num(xyz)
+        valid &= (apply_T(self.T_left_world, safe)[:, 2] > 0) & (apply_T(self.T_right_world, safe)[:, 2] > 0)
         xyz[~valid] = np.nan
         return TriangulatedPairs(xyz, valid, np.where(valid, res, np.nan))
 
     def plane_pairs(self, z_mm: float) -> tuple[np.ndarray, np.ndarray]:
         g = np.mgrid[-20:20.01:1.0, -12:12.01:1.0].reshape(2, -1).T
         p = np.column_stack([g, np.full(len(g), z_mm)])
-        p = p[self.rig.in_view(p)]
-        return self.rig.project(p)
+        uv_l, uv_r = self.project(p)
+        ok = np.ones(len(p), bool)
+        for uv, cam in ((uv_l, self.left), (uv_r, self.right)):
+            w, h = cam.size
+            ok &= (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+        return uv_l[ok], uv_r[ok]
+
+
+def RigTriangulator(rig, name: str | None = None) -> ModelTriangulator:
+    """Ground-truth triangulation with the simulated rig's true camera models."""
+    return ModelTriangulator(rig.left, rig.right, rig.T_left_world, rig.T_right_world,
+                             name or f"true model of {rig.name}")
+
+
+def triangulator_for(calibration, name: str | None = None) -> Triangulator:
+    """The triangulator of a preset (dot-matrix) or classical stereo calibration object."""
+    if hasattr(calibration, "plane_pairs") and hasattr(calibration, "triangulate"):
+        return calibration
+    if hasattr(calibration, "grid_left"):
+        return PresetTriangulator(calibration, name or "preset calibration")
+    if hasattr(calibration, "T_right_left"):
+        return ModelTriangulator(calibration.left, calibration.right, calibration.T_left_world,
+                                 calibration.T_right_world, name or "classical stereo calibration")
+    raise TypeError(f"not a stereo calibration: {type(calibration).__name__}")

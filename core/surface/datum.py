@@ -58,7 +58,7 @@ def gaussian_sigma_mm(cutoff_mm: float) -> float:
 
 def gaussian_weights(cutoff_mm: float, step_mm: float, truncate: float = DEFAULT_TRUNCATE) -> np.ndarray:
     """Normalised 1-D weights of Eq. 5 along one axis: samples k = -M..M, M = ceil(truncate lambda_c / step)."""
-    m = int(math.ceil(truncate * cutoff_mm / step_mm))
+    m = int(math.ceil(truncate * cutoff_mm / step_mm - 1e-9))
     t = np.arange(-m, m + 1, dtype=np.float64) * step_mm
     w = np.exp(-math.pi * (t / (ALPHA * cutoff_mm)) ** 2)
     return w / w.sum()

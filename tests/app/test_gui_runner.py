@@ -119,3 +119,23 @@ def test_recording_closed_and_indexed_when_runner_shuts_down(qtbot, ctx, tmp_pat
     assert len(rec) >= 3 and int(rec.frame(0).image[0, 0]) == 77
     entry = open_catalog(ctx.data_dir).get(str(folder))
     assert entry is not None and entry.kind == "recording" and entry.summary["frames"] == len(rec)
+
+
+def test_replay_holds_at_end_and_can_be_stepped_back(qtbot, ctx, tmp_path):
+    rec = _recording(tmp_path / "a", 5, n=8)
+    runner = SourceRunner(ctx)
+    got = []
+    ctx.frame_arrived.connect(got.append)
+    runner.open(f"replay:{rec}")
+    qtbot.waitUntil(lambda: runner.state == "ended", timeout=10000)
+    assert runner.live_threads() == 1                     # held, not finished
+    src = runner.source
+    assert len(src) == 8
+    got.clear()
+    src.seek(2)
+    src.step()
+    qtbot.waitUntil(lambda: bool(got), timeout=5000)
+    assert got[0].index == 2 and runner.state == "running"
+    t0 = time.monotonic()
+    assert runner.shutdown(3000)                          # a paused read ends promptly
+    assert time.monotonic() - t0 < 1.0

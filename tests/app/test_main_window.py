@@ -96,12 +96,13 @@ def test_opens_on_sim_renders_and_closes_cleanly(qtbot, window, env):
 
 def test_record_stop_then_replay_from_review(qtbot, window, env):
     from core.io.recording import open_recording
-    from core.sim.scenes import make_scene
 
     w = window
     w.start_source("sim")
     qtbot.waitUntil(lambda: w.runner.state == "running", timeout=15000)
     live = _live(w)
+    shown = {}
+    w.context.frame_arrived.connect(lambda f: shown.__setitem__(f.index, f))
     finished = []
     w.runner.recording_finished.connect(lambda folder, n, err: finished.append((folder, n, err)))
     qtbot.mouseClick(live.record_button, Qt.MouseButton.LeftButton)
@@ -114,10 +115,14 @@ def test_record_stop_then_replay_from_review(qtbot, window, env):
     assert folder.startswith(str(env / "data" / "recordings"))
     rec = open_recording(folder)
     assert len(rec) == n and rec.warnings == [] and rec.manifest["source"] == "sim:cell"
-    # the recorded image is exactly the simulator's frame of that index (lossless)
-    scene = make_scene("cell")
-    src_index = rec.entries[0].source_index
-    np.testing.assert_array_equal(rec.frame(0).image, scene.render(src_index % scene.n_frames).image)
+    # the recorded images are exactly the frames the source delivered (lossless), metadata too
+    both = [k for k, e in enumerate(rec.entries) if e.source_index in shown]
+    assert both, "no recorded frame was also displayed"
+    for k in both:
+        f = rec.frame(k)
+        src = shown[rec.entries[k].source_index]
+        np.testing.assert_array_equal(f.image, src.image)
+        assert f.meta["encoder_mm"] == src.meta["encoder_mm"]
     # Review lists it (catalog + recordings folder) and replays it in Inspect
     w.show_workspace("review")
     review = w.review

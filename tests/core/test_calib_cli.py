@@ -80,10 +80,11 @@ def test_bad_input_messages_keep_previous_file(sim_folder, tmp_path, capsys):
     rc, err = _run_fail(base + ["--images", str(mixed)], capsys)
     assert rc == 2 and "other.png is 640x480 px" in err and "640x512" in err
 
-    wrong = ["calibrate", "camera", "--images", str(folder), "--pattern", "chessboard", "--cols", "10", "--rows", "7",
-             "--square-mm", "20", "--out", str(out)]
+    wrong = ["calibrate", "camera", "--images", str(broken), "--skip-unreadable", "--pattern", "chessboard",
+             "--cols", "10", "--rows", "7", "--square-mm", "20", "--out", str(out)]
     rc, err = _run_fail(wrong, capsys)
-    assert rc == 2 and "found in only 0 of 12" in err and "view_00.png" in err and "--cols 9 --rows 6" in err
+    assert rc == 2 and "found in only 0 of 5" in err and "view_00.png" in err and "--cols 9 --rows 6" in err
+    assert "view_99.png" in err  # the unreadable file is named among the failures
 
     rc, err = _run_fail(["calibrate", "camera", "--images", str(folder), "--pattern", "chessboard", "--out", str(out)], capsys)
     assert rc == 2 and "inner corners" in err

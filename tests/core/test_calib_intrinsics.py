@@ -27,7 +27,8 @@ def rendered_set():
     poses = random_board_poses(cam, spec, 16, rng, tilt_deg=(15, 50), distance_mm=default_distance_range(cam, spec, (0.55, 0.9)))
     dets = []
     for k, T in enumerate(poses):
-        img, _ = render_board(cam, T, spec, rng=rng, read_noise_dn=2.0, blur_sigma_px=0.8, background="room", hand=True)
+        img, _ = render_board(cam, T, spec, rng=rng, read_noise_dn=2.0, blur_sigma_px=0.8, background="room", hand=True,
+                              supersample=1)
         dets.append(detect_target(img, spec, name=f"view{k:02d}.png"))
     return cam, spec, dets
 
@@ -49,7 +50,7 @@ def test_bars_on_rendered_views(rendered_set):
     # Verify on the held-back view without re-solving: error of the order of the fit
     ver = verify_intrinsics(res.camera, dets[15:])
     assert ver.rms_px < 0.1
-    wrong = CameraModel(K * [[1.01, 1, 1], [1, 1.01, 1], [1, 1, 1]], res.camera.dist, cam.size)
+    wrong = CameraModel(K, res.camera.dist + [0.02, 0, 0, 0, 0], cam.size)  # k1 off by 0.02: ~4 px at the corners
     assert verify_intrinsics(wrong, dets[15:]).rms_px > 3 * ver.rms_px
 
 

@@ -61,10 +61,12 @@ def test_compatibility_and_damage(tmp_path, result_and_scene):
 def test_cli_end_to_end_on_a_rendered_session(tmp_path, capsys):
     """Render a session (12 images + poses.csv in KUKA ABC), calibrate through the CLI, check against truth."""
     from app.cli import main
+    from app.commands.calibrate_hand_eye import write_simulated_session
 
     out = tmp_path / "handeye.json"
-    rc = main(["calibrate", "hand-eye", "--simulate", str(tmp_path / "sess"), "--pose-format", "kuka-abc",
-               "--tcp", "0,0,350,0,0,0", "--out", str(out), "--json"])
+    s = write_simulated_session(tmp_path / "sess", "kuka-abc", seed=0, supersample=1)
+    rc = main(["calibrate", "hand-eye", "--camera", str(s["camera"]), "--images", str(s["images"]), "--poses",
+               str(s["poses"]), "--pose-format", "kuka-abc", "--tcp", "0,0,350,0,0,0", "--out", str(out), "--json"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["pose_count"] == 12 and summary["method"].startswith("refined")

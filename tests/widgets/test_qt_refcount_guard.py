@@ -24,7 +24,7 @@ def test_guard_survives_heavy_void_calls_and_emits():
     """)
     assert probe.returncode == 0, probe.stderr[-2000:]
     _, dn, dt, new_python = probe.stdout.split()
-    if int(dn) < 0 and new_python == "False":
+    if int(dn) < -50 and new_python == "False":   # about -1 per call: the bug is present
         # the bug is present here: without the guard the same loop must abort
         # (the module file is loaded directly: importing the widgets package applies the guard)
         bare = _run("""

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pyvista as pv
 from PySide6.QtCore import Qt, QTimer
-from PySide6.QtWidgets import (QCheckBox, QFrame, QHBoxLayout, QLabel, QPushButton, QSlider, QSplitter,
+from PySide6.QtWidgets import (QCheckBox, QFrame, QHBoxLayout, QLabel, QPushButton, QSlider, QSplitter, QStyle,
                                QVBoxLayout, QWidget)
 
 from app.registry import InspectMode
@@ -135,6 +135,7 @@ class LiveMode(QWidget):
         if runner is not None:
             runner.recording_changed.connect(self._on_recording_changed)
             runner.opened.connect(self._on_opened)
+            runner.state_changed.connect(self._on_runner_state)
         self._scene_timer = QTimer(self)
         self._scene_timer.setInterval(SCENE_UPDATE_MS)
         self._scene_timer.timeout.connect(self.update_scene)
@@ -169,10 +170,14 @@ class LiveMode(QWidget):
         self.replay_box = QWidget()
         rl = QHBoxLayout(self.replay_box)
         rl.setContentsMargins(0, 0, 0, 0)
-        self.pause_button = QPushButton("\u23f8  Pause")
+        st = self.style()
+        self._icon_pause = st.standardIcon(QStyle.StandardPixmap.SP_MediaPause)
+        self._icon_play = st.standardIcon(QStyle.StandardPixmap.SP_MediaPlay)
+        self.pause_button = QPushButton(self._icon_pause, " Pause")
         self.pause_button.setCheckable(True)
         self.pause_button.toggled.connect(self._on_pause)
-        self.step_button = QPushButton("Step \u25b6|")
+        self.step_button = QPushButton(st.standardIcon(QStyle.StandardPixmap.SP_MediaSkipForward), " Step")
+        self.step_button.setToolTip("Show the next frame (pauses the replay)")
         self.step_button.clicked.connect(self._on_step)
         self.seek_slider = QSlider(Qt.Orientation.Horizontal)
         self.seek_slider.setMinimumWidth(160)
@@ -246,7 +251,7 @@ class LiveMode(QWidget):
                 self._sensor_T = None
         if not self.isVisible():
             return
-        self.image_view.set_image(frame.image)
+        self.image_view.set_image(self._display_image(frame))
         self.image_view.set_overlays(self._overlays(frame))
         f = self.figures
         f.set_figure("Frame", int(frame.index), "", "Live")
@@ -259,6 +264,14 @@ class LiveMode(QWidget):
             f.set_figure(k, v, "", "Pipeline")
         if self._replay_len:
             self._update_replay_position()
+
+    @staticmethod
+    def _display_image(frame: Any) -> np.ndarray:
+        """The image to show: a stereo pair side by side (left | right), else the image."""
+        r = getattr(frame, "right", None)
+        if r is not None and r.shape == frame.image.shape and r.dtype == frame.image.dtype:
+            return np.hstack([frame.image, r])
+        return frame.image
 
     def _overlays(self, frame: Any) -> list:
         meta = frame.meta or {}
@@ -411,6 +424,11 @@ class LiveMode(QWidget):
             self._replay_len = 0
             self.replay_box.hide()
 
+    def _on_runner_state(self, state: str) -> None:
+        if state == "ended" and self._replay() is not None and not self.pause_button.isChecked():
+            self.pause_button.setChecked(True)      # held on the last frame
+        self._update_buttons()
+
     def _update_replay_position(self) -> None:
         src = self._replay()
         if src is None:
@@ -427,7 +445,8 @@ class LiveMode(QWidget):
         if src is None:
             return
         (src.pause if paused else src.resume)()
-        self.pause_button.setText("\u25b6  Resume" if paused else "\u23f8  Pause")
+        self.pause_button.setText(" Resume" if paused else " Pause")
+        self.pause_button.setIcon(self._icon_play if paused else self._icon_pause)
 
     def _on_step(self) -> None:
         src = self._replay()
@@ -455,7 +474,7 @@ class LiveMode(QWidget):
         """Show the last frame again (after the mode was hidden)."""
         f = self._last_frame
         if f is not None:
-            self.image_view.set_image(f.image)
+            self.image_view.set_image(self._display_image(f))
             self.image_view.set_overlays(self._overlays(f))
         self._shown_version = -1
 

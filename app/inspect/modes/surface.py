@@ -73,6 +73,7 @@ class PassModel:
         self.status_rows: list[np.ndarray] = []
         self.coarseness: list[np.ndarray] = []
         self.segments: list = []
+        self.analyse = True          #: False: keep the scan for display only (e.g. too coarse a pitch)
 
     @property
     def n_rows(self) -> int:
@@ -98,11 +99,15 @@ class PassModel:
         self.z_rows.extend(out_z)
         self.status_rows.extend(out_s)
         self.coarseness.extend(np.full(z.shape, np.nan))
+        if not self.analyse:
+            return []
         new = self.analyzer.add_rows(out_z)
         self._place(new)
         return new
 
     def finish(self) -> list:
+        if not self.analyse:
+            return []
         new = self.analyzer.finish()
         self._place(new)
         return new
@@ -160,6 +165,8 @@ class SurfacePage(QWidget):
         self._live_grid: np.ndarray | None = None
         self._live_last_y: float | None = None
         self._dirty = False
+        self._view_pending = True
+        self._extent: tuple[np.ndarray, np.ndarray] | None = None
         self._seed = 0
 
         lay = QVBoxLayout(self)
@@ -210,6 +217,8 @@ class SurfacePage(QWidget):
     # ---------------------------------------------------------------- pass control
     def start_pass(self) -> None:
         self.stop_pass()
+        self._extent = None
+        self._view_pending = True
         self.plot.clear()
         self._pending, self._fed = [], 0
         self.model = None
@@ -247,6 +256,9 @@ class SurfacePage(QWidget):
         self.model = PassModel(scan.x_mm, dy, self.method_box.currentText(), self.grading,
                                geometry=RepairGeometry(**dataclasses.asdict(scan.geometry)))
         self.rows_per_tick = max(1, int(round(SIM_SPEED_MM_S * TICK_MS / 1000.0 / dy)))
+        zt = scan.truth.z_mm
+        self._extent = (np.array([scan.x_mm[0], scan.y_mm[0], float(np.nanmin(zt))]),
+                        np.array([scan.x_mm[-1], scan.y_mm[-1], float(np.nanmax(zt))]))
         self.status.setText(f"Scanning at {SIM_SPEED_MM_S:g} mm/s: {scan.z_mm.shape[0]} profiles, "
                             f"{100 * np.isnan(scan.z_mm).mean():.0f} % of the stripe lost")
         self.timer.start()
@@ -328,6 +340,7 @@ class SurfacePage(QWidget):
             dy = y - self._live_last_y
             self.model = PassModel(self._live_grid, dy, "none", self.grading)
             if 0.8 / dy < 5:
+                self.model.analyse = False
                 self.status.setText(f"Live profiles are {dy:.2f} mm apart along the weld; the 0.8 mm cut-off needs "
                                     f"at most 0.16 mm. Showing the scan only (slow down or raise the frame rate).")
             self._queue(self._resample(self._live_first)[None, :], None, None)
@@ -363,6 +376,8 @@ class SurfacePage(QWidget):
         self._busy = False
         self.model = model
         self.scan = None
+        self._extent = None
+        self._view_pending = True
         for f in model.segments:
             self.plot.add_segment(f.y0_mm, f.y1_mm, f.Sa_um, f.dtc, f.grade)
         self.status.setText(f"{len(model.segments)} segments analysed.")
@@ -374,7 +389,8 @@ class SurfacePage(QWidget):
             return
         self._dirty = False
         d = self.model.display_points()
-        first = not self.scene.names()
+        first = not self.scene.names() or self._view_pending
+        self._view_pending = False
         if len(d["graded"]):
             self.scene.set_points("graded", d["graded"], scalars=d["graded_s"], point_size=3, cmap="plasma",
                                   clim=(0, 4 * (self.grading.dtc_lmax if self.grading else 5)))
@@ -386,14 +402,20 @@ class SurfacePage(QWidget):
             self._oblique_view()
 
     def _oblique_view(self) -> None:
-        d = self.model.display_points() if self.model else None
-        if d is None:
-            return
-        allp = np.concatenate([d["graded"], d["pending"], d["repaired"]])
-        if not len(allp):
-            return
-        c = allp.mean(axis=0)
-        self.scene.set_view(c + np.array([-25.0, -35.0, 30.0]), c)
+        """Look at the whole pass (its known extent, else the points so far) obliquely from the start side."""
+        ext = getattr(self, "_extent", None)
+        if ext is None:
+            d = self.model.display_points() if self.model else None
+            if d is None:
+                return
+            allp = np.concatenate([d["graded"], d["pending"], d["repaired"]])
+            if not len(allp):
+                return
+            ext = (allp.min(axis=0), allp.max(axis=0))
+        lo, hi = ext
+        c = 0.5 * (lo + hi)
+        span = float(np.max(hi[:2] - lo[:2]))
+        self.scene.set_view(c + span * np.array([-0.55, -0.75, 0.6]), c)
 
     def shutdown(self) -> None:
         self.timer.stop()

@@ -1,0 +1,127 @@
+"""``weldscope track --source sim|replay:DIR|camera:N --port DEVICE ...``: headless seam tracking.
+
+Runs the live pipeline and sends protocol-v1 offsets (docs/offset-protocol.md) to the
+controller on DEVICE; prints a summary (frames processed, sent, held, latency p50/p99).
+``--port sim`` makes a virtual serial cable (socat) with the simulated controller at its far
+end; with ``--source sim`` it moves the simulated torch, so the loop is closed.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from core.errors import InputError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("track", help="Track the seam live and send torch offsets over serial.",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--source", default="sim", help="sim (K-TIG simulator) | sim:SCENE | replay:DIR | camera:N")
+    p.add_argument("--port", required=True, help="serial device (e.g. /dev/ttyUSB0), or 'sim' for the simulated controller")
+    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--protocol", choices=("binary", "ascii"), default="binary")
+    p.add_argument("--frames", type=int, default=None, help="stop after N frames (default: end of the source)")
+    p.add_argument("--rate", type=float, default=None, help="pace at HZ frames/s (default: as the source delivers)")
+    p.add_argument("--mm-per-px", type=float, default=0.023)
+    p.add_argument("--arc-roi", help="ROI1 x,y,w,h (default: located on the first frame)")
+    p.add_argument("--search-roi", help="seam search band x,y,w,h (default: found on the first frames)")
+    p.add_argument("--model", help="seam-window model file")
+    p.add_argument("--max-offset-mm", type=float, default=2.5)
+    p.add_argument("--max-rate-mm-s", type=float, default=10.0)
+    p.add_argument("--min-quality", type=int, default=50, help="offsets below this quality (0-100) are held")
+    p.add_argument("--watchdog-ms", type=float, default=100.0)
+    p.add_argument("--heartbeat-hz", type=float, default=10.0)
+    p.add_argument("--record", help="new folder: record frames, results and every sent frame")
+    p.add_argument("--realtime", action="store_true", help="simulator/replay at their own frame rate")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from app.commands.seam import parse_rect
+    from core.link.safety import SafetyParams
+    from core.link.serial_link import SerialLink
+    from core.seam.model_file import load_model
+    from core.seam.pipeline import SeamConfig, SeamPipeline
+    from core.seam.session import TrackingSession
+    from core.sources import open_source
+
+    spec = "sim:ktig" if args.source == "sim" else args.source
+    kind = spec.partition(":")[0]
+    opts = {}
+    if kind == "sim":
+        opts = {"realtime": bool(args.realtime), "seed": args.seed}
+    elif kind == "replay":
+        opts = {"realtime": bool(args.realtime)}
+    source = open_source(spec, **opts)
+    cfg = SeamConfig(arc_roi=parse_rect(args.arc_roi, "--arc-roi"), search_roi=parse_rect(args.search_roi, "--search-roi"),
+                     mm_per_px=args.mm_per_px, min_confidence=args.min_quality / 100.0)
+    pipeline = SeamPipeline(load_model(args.model), cfg)
+    safety = SafetyParams(max_offset_mm=args.max_offset_mm, max_rate_mm_s=args.max_rate_mm_s,
+                          min_quality=args.min_quality, watchdog_s=args.watchdog_ms / 1000.0,
+                          heartbeat_hz=args.heartbeat_hz)
+    pair = controller = None
+    port = args.port
+    if port == "sim":
+        from core.sim.controller import PtyPair, VirtualController
+
+        pair = PtyPair()
+        port = pair.a
+        controller = VirtualController(pair.b, args.baud, args.protocol, scene=getattr(source, "scene", None)).start()
+
+    def on_event(kind: str, info: dict) -> None:
+        if kind == "disconnected":
+            print(f"link: port {info['port']} lost ({info['error']}); tracking continues, reconnecting", file=sys.stderr)
+        elif kind == "connected" and info.get("reconnect"):
+            print(f"link: port {info['port']} back", file=sys.stderr)
+
+    link = SerialLink(port, args.baud, args.protocol, safety, on_event=on_event)
+    recorder = None
+    if args.record:
+        from core.io.recording import RecordingWriter
+
+        recorder = RecordingWriter(args.record, source.name, {"command": "track", "protocol": args.protocol,
+                                                              "seam_config": cfg.to_dict()})
+    link.start()
+    t_open = time.monotonic()
+    while not link.connected and time.monotonic() - t_open < 2.0:
+        time.sleep(0.02)
+    if not link.connected:
+        print(f"link: cannot open {port} yet ({link.stats().last_error}); tracking starts, offsets are "
+              "dropped until the port opens", file=sys.stderr)
+    session = TrackingSession(source, pipeline, link, recorder, frames=args.frames, rate_hz=args.rate)
+    try:
+        summary = session.run()
+    except KeyboardInterrupt:
+        session.stop()
+        summary = session.summary
+    finally:
+        link.stop()
+        if controller is not None:
+            controller.stop()
+        if pair is not None:
+            pair.close()
+        source.close()
+    out = summary.to_dict() if summary else {}
+    out.update({"port": args.port, "protocol": args.protocol, "source": spec})
+    if controller is not None:
+        cs = controller.stats()
+        out["controller"] = {"frames": cs.frames, "valid": cs.valid, "holds": cs.holds, "crc_errors": cs.crc_errors,
+                             "lost": cs.lost, "repeated": cs.repeated, "torch_correction_mm": round(cs.correction_mm, 4)}
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+    else:
+        def ms(v):
+            return f"{v:.2f} ms" if v is not None else "n/a"
+        print(f"frames processed {out.get('frames_processed', 0)}  sent {out.get('sent', 0)} "
+              f"(valid {out.get('sent_valid', 0)}, held {out.get('sent_held', 0)}, heartbeats {out.get('heartbeats', 0)})  "
+              f"held frames {out.get('held', 0)}")
+        print(f"latency frame->serial p50 {ms(out.get('latency_p50_ms'))}  p99 {ms(out.get('latency_p99_ms'))}   "
+              f"pipeline p50 {ms(out.get('pipeline_p50_ms'))}  p99 {ms(out.get('pipeline_p99_ms'))}")
+        if out.get("error_mean_abs_mm") is not None:
+            print(f"vs simulator truth: mean |error| {out['error_mean_abs_mm']:.4f} mm, max {out['error_max_abs_mm']:.4f} mm")
+        if "controller" in out:
+            print(f"simulated controller: {out['controller']}")
+    return 0

@@ -1,0 +1,218 @@
+"""``python -m bench pool``: weld-pool reconstruction against paper 002 on simulated pairs.
+
+Prints, per pair and in total:
+* the time of every stage and of the whole pair (best of ``--repeat`` wall time, and the CPU
+  time of the process, which the machine's other load does not inflate), against the paper's
+  12.5-20 s for its improved RANSAC alone (the bar: <= 0.2 s and >= 60x);
+* tracer-particle heights (section 7.2): the reconstructed surface at each tracer and, as in the
+  paper's Table 4, the three nearest matched points, against the simulator's truth (bar:
+  <= 0.05 mm and <= 4 %; paper 0.07 mm / 6 %), plus the whole surface against the truth;
+* the paper's Table 3 repeated: for the putative matches of every pair, the traditional RANSAC
+  and the improved RANSAC (pre-processing Eq. 20-23 + pre-test Eq. 24-26), for the paper's
+  homography model and for the fundamental matrix, with OpenCV's USAC estimators beside them;
+  inliers, inlier rate, precision/recall against the truth, time;
+* width / length / depth against the truth, and the baseline without the guided stage.
+
+Options: --pairs N (default 8, like Table 3), --repeat R, --supersample S, --seed,
+--calibration FILE (a preset calibration; default: the ideal projections of the dot target,
+``core.sim.weld_pool.ideal_preset_calibration``), --product-calibration (render the 41 dot
+planes and calibrate them with the dot detector: the product path, slower).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bench._util import best_time, table
+
+PAPER_RANSAC_S = (12.54, 20.40)      # Table 3, improved RANSAC time per pair
+PAPER_TRAD_S = (43.77, 55.55)        # Table 3, traditional RANSAC
+PAPER_RATE = (11.98, 17.78)          # Table 3, improved inlier rate (%)
+PAPER_TRACER = (0.07, 6.0)           # section 7.2: max abs error (mm), max relative error (%)
+
+
+def _args(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="bench pool")
+    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--supersample", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--calibration")
+    ap.add_argument("--product-calibration", action="store_true")
+    return ap.parse_args(argv)
+
+
+def product_calibration(rig, supersample: int = 1):
+    """Render the dot-target planes with the rig and calibrate them (the product path)."""
+    from core.calib.preset_stereo import calibrate_preset_stereo
+    from core.sim.dot_planes import DotPlanesScene
+
+    sc = DotPlanesScene(rig=rig, supersample=supersample)
+    L, R = [], []
+    for p in range(sc.n_planes):
+        f = sc.render_plane(p)
+        L.append(f.image)
+        R.append(f.right)
+    return calibrate_preset_stereo(L, R, list(sc.planes_y_mm), validate=False).calibration
+
+
+def _correct_matches(rig, scene, index: int, uv_l: np.ndarray, uv_r: np.ndarray) -> np.ndarray:
+    """Ground truth of putative matches: the true rays meet (< 0.03 mm) on the true surface (< 0.1 mm)."""
+    from core.stereo.triangulate import RigTriangulator
+
+    t = RigTriangulator(rig).triangulate(uv_l, uv_r)
+    with np.errstate(invalid="ignore"):
+        on = np.abs(t.xyz[:, 2] - scene.height(t.xyz[:, 0], t.xyz[:, 1], index)) < 0.1
+        return t.valid & (t.residual_mm < 0.03) & on
+
+
+def main(argv: list[str]) -> int:
+    args = _args(argv)
+    from core.calib.preset_stereo import PresetStereoCalibration
+    from core.stereo.pipeline import PoolConfig, PoolReconstructor
+    from core.stereo.ransac import improved_ransac, opencv_ransac, pretested_ransac
+    from core.stereo.triangulate import PresetTriangulator
+    from core.sim.weld_pool import WeldPoolScene, ideal_preset_calibration
+
+    scene = WeldPoolScene(seed=args.seed, supersample=args.supersample)
+    t0 = time.perf_counter()
+    if args.calibration:
+        cal, cal_name = PresetStereoCalibration.load(args.calibration), args.calibration
+    elif args.product_calibration:
+        cal, cal_name = product_calibration(scene.rig), "rendered dot planes + dot detector (product path)"
+    else:
+        cal, cal_name = ideal_preset_calibration(scene.rig), "ideal dot projections"
+    print(f"calibration: {cal_name} ({time.perf_counter() - t0:.1f} s); rig {scene.rig.name}; "
+          f"{args.pairs} simulated pairs at supersample {args.supersample}")
+    print("NOTE: the machine is shared (2 cores, other agents running); wall times are best of "
+          f"{args.repeat} and CPU times are given beside them.\n")
+    tri = PresetTriangulator(cal, cal_name)
+    rec = PoolReconstructor(tri)
+    base = PoolReconstructor(tri, PoolConfig(guided=False))
+    frames = [scene.render(int(i)) for i in np.linspace(0, 199, args.pairs).round()]
+
+    stage_rows, acc_rows, dims_rows, t3_rows = [], [], [], []
+    walls, cpus, trac_abs, trac_rel, near_abs, near_rel = [], [], [], [], [], []
+    surf_p95, base_trac = [], []
+    for f in frames:
+        i = f.index
+        res = rec.reconstruct(f.image, f.right)
+        wall = best_time(lambda: rec.reconstruct(f.image, f.right), args.repeat)
+        c0 = time.process_time()
+        res = rec.reconstruct(f.image, f.right)
+        cpu = time.process_time() - c0
+        walls.append(wall)
+        cpus.append(cpu)
+        st = res.stage_seconds
+        stage_rows.append((i, *(round(1e3 * st.get(k, 0.0), 1) for k in
+                                ("warp", "preprocess", "detect", "describe", "match", "ransac", "guided",
+                                 "triangulate", "surface")), round(1e3 * wall, 1), round(1e3 * cpu, 1)))
+        tr = f.meta["truth"]
+        T = np.asarray(tr["tracers_mm"], float).reshape(-1, 3)
+        zs = res.surface.at(T[:, 0], T[:, 1])
+        e = np.abs(zs - T[:, 2])
+        # the paper's protocol: heights of the 3 nearest matched points vs the tracer height
+        d = np.linalg.norm(res.xyz_mm[None, :, :2] - T[:, None, :2], axis=2)
+        nn = np.argsort(d, axis=1)[:, :3]
+        en = np.abs(res.xyz_mm[nn, 2] - T[:, 2:3]).max(axis=1)
+        trac_abs += list(e)
+        trac_rel += list(100 * e / np.abs(T[:, 2]))
+        near_abs += list(en)
+        near_rel += list(100 * en / np.abs(T[:, 2]))
+        S = res.surface
+        X, Y = np.meshgrid(S.x_mm, S.y_mm)
+        E = np.abs(S.z_mm - scene.height(X, Y, i))
+        p95m = float(np.nanpercentile(E[S.measured], 95))
+        surf_p95.append(p95m)
+        try:
+            rb = base.reconstruct(f.image, f.right)
+            eb = np.abs(rb.surface.at(T[:, 0], T[:, 1]) - T[:, 2])
+            base_trac += list(eb)
+        except Exception as exc:  # the sparse baseline may find no surface near a tracer
+            base_trac += [np.nan] * len(T)
+            print(f"  baseline without guided stage failed on pair {i}: {exc}")
+        acc_rows.append((i, " ".join(f"{z:+.3f}" for z in T[:, 2]), " ".join(f"{v:.3f}" for v in e),
+                         " ".join(f"{v:.3f}" for v in en), round(float(np.nanmax(100 * e / np.abs(T[:, 2]))), 2),
+                         res.points, round(p95m, 4), round(float(np.nanpercentile(E[S.completed], 95)), 4)
+                         if S.completed.any() else "-"))
+        dims_rows.append((i, f"{res.depth_mm:.3f}/{tr['depth_mm']:.3f}", f"{res.width_mm:.2f}/{tr['width_mm']:.2f}",
+                          f"{res.length_mm:.2f}/{tr['length_mm']:.2f}",
+                          f"{S.centre_mm[0]:+.2f},{S.centre_mm[1]:+.2f} / {tr['centre_mm'][0]:+.2f},{tr['centre_mm'][1]:+.2f}"))
+        # ---- Table 3 on this pair's putative matches
+        truth = _correct_matches(scene.rig, scene, i, res.uv_left, res.uv_right)
+        uv_l, uv_r = res.uv_left, res.uv_right
+        uv_rw = _to_warped(rec.H, uv_r)
+        n_feat = int(res.keypoints["left"].get("described", 0))
+        row = [i, n_feat, len(uv_l), int(truth.sum())]
+        for model, thr in (("homography", 3.0), ("fundamental", 1.0)):
+            trad = pretested_ransac(uv_l, uv_r, model, thr, pretest=False, max_iterations=20000)
+            imp = improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model, threshold_px=thr, dd_px=rec.dd_px,
+                                  min_len_px=3.0)
+            t_trad = best_time(lambda: pretested_ransac(uv_l, uv_r, model, thr, pretest=False, max_iterations=20000), 3)
+            t_imp = best_time(lambda: improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model, threshold_px=thr,
+                                                      dd_px=rec.dd_px, min_len_px=3.0), 3)
+            mag = opencv_ransac(uv_l, uv_r, "USAC_MAGSAC", model, thr)
+            t_mag = best_time(lambda: opencv_ransac(uv_l, uv_r, "USAC_MAGSAC", model, thr), 3)
+            usd = opencv_ransac(uv_l, uv_r, "USAC_DEFAULT", model, thr)
+            t_usd = best_time(lambda: opencv_ransac(uv_l, uv_r, "USAC_DEFAULT", model, thr), 3)
+            for r, t in ((trad, t_trad), (imp, t_imp), (mag, t_mag), (usd, t_usd)):
+                row += [f"{r.n_inliers}/{100 * r.n_inliers / max(len(uv_l), 1):.1f}%/"
+                        f"{_prec(r.inliers, truth)}", f"{1e3 * t:.1f}"]
+        t3_rows.append(tuple(row))
+    base.close()
+    rec.close()
+
+    print("== stage times (ms; stages of the two images run in parallel: max of the two) ==")
+    print(table(stage_rows, ("pair", "warp", "preproc", "detect", "describe", "match", "ransac", "guided",
+                             "triang", "surface", "WALL", "CPU")))
+    wall_b, wall_m, cpu_m = min(walls), float(np.median(walls)), float(np.median(cpus))
+    print(f"\nwhole pair: best {1e3 * wall_b:.0f} ms, median of pair bests {1e3 * wall_m:.0f} ms wall, "
+          f"median CPU {1e3 * cpu_m:.0f} ms  (bar <= 200 ms)")
+    print(f"  vs the paper's improved RANSAC alone ({PAPER_RANSAC_S[0]}-{PAPER_RANSAC_S[1]} s): "
+          f"{PAPER_RANSAC_S[0] / wall_m:.0f}x-{PAPER_RANSAC_S[1] / wall_m:.0f}x faster for the WHOLE pair "
+          f"(median wall; bar >= 60x)")
+
+    print("\n== tracer particles (section 7.2) ==")
+    print(table(acc_rows, ("pair", "tracer z (mm)", "|err| surface", "|err| 3 nearest (Table 4)",
+                           "max rel %", "points", "surf p95 (measured)", "p95 (completed)")))
+    ta, tr_ = np.asarray(trac_abs), np.asarray(trac_rel)
+    na, nr = np.asarray(near_abs), np.asarray(near_rel)
+    print(f"\nsurface at the tracers: max |err| {np.nanmax(ta):.4f} mm, max relative {np.nanmax(tr_):.2f} % over "
+          f"{np.isfinite(ta).sum()} tracers ({np.isnan(ta).sum()} without surface)   bar <= 0.05 mm and <= 4 %; "
+          f"paper {PAPER_TRACER[0]} mm / {PAPER_TRACER[1]} %")
+    print(f"paper protocol (3 nearest matched points): max |err| {np.nanmax(na):.4f} mm, max relative "
+          f"{np.nanmax(nr):.2f} %   (includes the true height change between tracer and neighbour)")
+    bt = np.asarray(base_trac)
+    if np.isfinite(bt).any():
+        print(f"baseline without the guided stage: max |err| {np.nanmax(bt):.4f} mm "
+              f"({np.isnan(bt).sum()} tracers without surface)")
+    print(f"whole surface vs truth: median of per-pair p95 |err| {np.median(surf_p95):.4f} mm")
+
+    print("\n== pool measures (reconstructed / truth) ==")
+    print(table(dims_rows, ("pair", "depth mm", "width mm", "length mm", "centre x,y / truth")))
+
+    print("\n== Table 3 repeated: inliers/rate/precision and time (ms) of each estimator ==")
+    print("   precision = share of accepted pairs that are true matches on the surface (truth from the simulator)")
+    hdr = ["pair", "features", "matches", "true"]
+    for model in ("H", "F"):
+        for name in ("trad", "improved", "MAGSAC", "USAC"):
+            hdr += [f"{model}:{name}", "ms"]
+    print(table(t3_rows, tuple(hdr)))
+    print(f"paper: traditional RANSAC {PAPER_TRAD_S[0]}-{PAPER_TRAD_S[1]} s, improved {PAPER_RANSAC_S[0]}-"
+          f"{PAPER_RANSAC_S[1]} s, improved inlier rate {PAPER_RATE[0]}-{PAPER_RATE[1]} % of its feature points")
+    return 0
+
+
+def _prec(mask: np.ndarray, truth: np.ndarray) -> str:
+    n = int(mask.sum())
+    return f"{100 * (mask & truth).sum() / n:.0f}%" if n else "-"
+
+
+def _to_warped(H: np.ndarray, uv_r: np.ndarray) -> np.ndarray:
+    import cv2
+
+    if len(uv_r) == 0:
+        return uv_r
+    return cv2.perspectiveTransform(np.asarray(uv_r, np.float64).reshape(-1, 1, 2), np.linalg.inv(H)).reshape(-1, 2)

@@ -1,0 +1,136 @@
+"""The wizard's camera page end to end: live hand-held board -> auto-capture, folder load,
+solve in a worker, per-view chart and residuals, undistortion, save, verify."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from app.context import AppContext
+from app.workers import live_tasks, stop_all_tasks
+from calibration_targets.spec import find_target
+from core.camera import CameraModel
+from core.sim.board import default_distance_range, make_board_scene, random_board_poses, render_board
+
+CAM = CameraModel.from_sensor(12.0, 5.2, (800, 640), dist=np.array([-0.15, 0.05, 0, 0, 0]), principal_offset_px=(4, -3))
+
+
+@pytest.fixture
+def ctx(tmp_path, monkeypatch):
+    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
+    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
+    c = AppContext()
+    yield c
+    assert stop_all_tasks(5000)
+
+
+@pytest.fixture
+def page(qtbot, ctx):
+    from app.calibrate.steps.camera import STEP
+
+    assert STEP.key == "camera" and STEP.order == 10
+    w = STEP.factory(ctx)
+    qtbot.addWidget(w)
+    w.resize(1500, 950)
+    w.show()
+    yield w
+    w.close()
+
+
+def _idle(page):
+    return all(t is None or not t.running for t in (page._task, page._live_task, page._cap_task))
+
+
+def test_camera_page_end_to_end(qtbot, ctx, page, tmp_path):
+    spec = find_target("chessboard_9x6_7mm")
+    assert page.spec == spec
+    scene = make_board_scene(seed=4, camera=CAM, spec=spec, n_poses=4, hold_frames=8, move_frames=3, supersample=1,
+                             fps=10.0)
+    # --- live: the hand holds the board still at 4 poses; one auto-capture each
+    for i in range(4 * scene.period):
+        ctx.frame_arrived.emit(scene.render(i))
+        qtbot.waitUntil(lambda: _idle(page), timeout=10000)
+    assert len(page.views) == 4, page.status.text()
+    assert all(v["source"] == "auto" for v in page.views)
+    assert page.hint.text() and "Hold the board" not in page.hint.text()
+    assert page.coverage_map.counts.sum() > 0
+    # manual capture of the last frame also works
+    page.capture_now()
+    qtbot.waitUntil(lambda: _idle(page), timeout=10000)
+    assert len(page.views) == 5 and page.views[-1]["source"] == "button"
+
+    # --- a folder of 10 more views of the same camera, one unreadable file
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    rng = np.random.default_rng(9)
+    for k, T in enumerate(random_board_poses(CAM, spec, 10, rng, tilt_deg=(15, 45),
+                                             distance_mm=default_distance_range(CAM, spec, (0.5, 0.85)))):
+        img, _ = render_board(CAM, T, spec, rng=rng, blur_sigma_px=0.7, background="room", supersample=1)
+        cv2.imwrite(str(folder / f"f{k:02d}.png"), img)
+    page.load_folder(folder)
+    qtbot.waitUntil(lambda: _idle(page), timeout=30000)
+    assert len(page.views) == 15, page.status.text()
+
+    # --- solve in a worker
+    page.solve()
+    assert page._task is not None
+    qtbot.waitUntil(lambda: page.result is not None, timeout=30000)
+    qtbot.waitUntil(lambda: _idle(page), timeout=5000)
+    res = page.result
+    assert res.rms_px < 0.15
+    assert abs(res.camera.fx - CAM.fx) / CAM.fx < 0.005
+    assert "RMS" in page.result_label.text() and "&plusmn;" in page.result_label.text()
+    assert page.save_btn.isEnabled() and len(page.chart.errors) == 15
+
+    # --- click a bar: that view with its residual vectors
+    page.chart.bar_clicked.emit(3)
+    from widgets.image_view import Polyline
+    assert any(isinstance(o, Polyline) for o in page.result_view.overlays())
+    assert page.chart.selected == 3 and page.chart.index_at(3.1) == 3 and page.chart.index_at(3.5) is None
+    page.undistort_box.setChecked(True)
+    assert "undistorted" in page.view_caption.text()
+    page.undistort_box.setChecked(False)
+
+    page.grab().save("/tmp/camera_step.png")
+
+    # --- save (atomic) and registration with the context
+    out = tmp_path / "cal" / "camera.json"
+    assert page.save(out) == out
+    assert ctx.calibration_path("camera") == out.resolve()
+    doc = json.loads(out.read_text())
+    assert doc["schema_version"] == 1 and doc["image_size"] == [800, 640] and len(doc["views_used"]) == len(res.used)
+    assert ctx.load_camera().size == (800, 640)
+
+    # --- verify on fresh views without re-solving
+    page.clear_views()
+    for i in range(3 * scene.period + 2, 3 * scene.period + 5):  # the fourth pose again, held
+        ctx.frame_arrived.emit(scene.render(i))
+        qtbot.waitUntil(lambda: _idle(page), timeout=10000)
+    page.capture_now()
+    qtbot.waitUntil(lambda: _idle(page), timeout=10000)
+    assert page.views
+    page.verify_file(out)
+    qtbot.waitUntil(lambda: page.verify_result is not None, timeout=10000)
+    qtbot.waitUntil(lambda: _idle(page), timeout=5000)
+    assert page.verify_result.rms_px < 0.2 and "Verify" in page.result_label.text()
+    assert page.result is None  # verifying never re-solves
+
+
+def test_camera_page_refuses_bad_input(qtbot, ctx, page, tmp_path):
+    page.load_folder(tmp_path / "nowhere")
+    qtbot.waitUntil(lambda: _idle(page), timeout=5000)
+    assert "does not exist" in page.status.text()
+    page.solve()
+    assert "No views" in page.status.text()
+    # a view of another size than the held ones is refused with both sizes named
+    spec = page.spec
+    from core.calib.detect import detect_target
+    T = random_board_poses(CAM, spec, 1, np.random.default_rng(1))[0]
+    img, _ = render_board(CAM, T, spec)
+    assert page.add_view("a.png", img, detect_target(img, spec))
+    small = cv2.resize(img, (640, 512))
+    assert not page.add_view("b.png", small, detect_target(small, spec))
+    assert "640x512" in page.status.text() and "800x640" in page.status.text()
+    assert live_tasks() == 0 or stop_all_tasks(3000)

@@ -1,0 +1,55 @@
+"""The simulated controller at the far end of a real pty closes the loop: the torch converges
+onto the seam; frames without a seam go out as holds and do not move the torch."""
+from __future__ import annotations
+
+import numpy as np
+
+from core.link.protocol import FLAG_HOLD, FLAG_VALID
+from core.link.serial_link import SerialLink
+from core.seam.model_file import load_model
+from core.seam.pipeline import SeamPipeline
+from core.seam.session import TrackingSession
+from core.sim.controller import VirtualController, wait_for
+from core.sources import SimulatedSource
+
+
+def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
+    a, b, _ = pty_pair
+    src = SimulatedSource("ktig", realtime=False, seed=6, no_seam=[(30.0, 36.0)], frames=135)
+    ctl = VirtualController(b, scene=src.scene, gain=0.5).start()
+    sent: list[dict] = []
+    link = SerialLink(a, on_event=lambda k, i: sent.append(i) if k == "sent" else None)
+    rows = []
+
+    def on_result(res, frame):
+        t = frame.meta["truth"]
+        rows.append((frame.index, frame.meta["encoder_mm"], t["seam_present"], t["deviation_at_torch_mm"],
+                     t["deviation_mm"], res.valid, t["torch_correction_mm"]))
+
+    try:
+        link.start()
+        assert wait_for(lambda: link.connected and ctl.stats().connected, 5)
+        summary = TrackingSession(src, SeamPipeline(load_model()), link, on_result=on_result).run()
+        assert wait_for(lambda: ctl.stats().frames >= link.stats().sent, 5)
+    finally:
+        link.stop()
+        ctl.stop()
+    c = ctl.stats()
+    assert c.crc_errors == 0 and c.lost == 0 and c.repeated == 0
+    assert summary.frames_processed == 135
+    # starts 1.5 mm off the seam; converges within the first 40 frames and stays on it
+    first = rows[0]
+    assert abs(first[4]) > 1.3
+    settled = [r for r in rows if 40 <= r[0] < 90 and r[2]]
+    assert max(abs(r[4]) for r in settled) < 0.06, max(abs(r[4]) for r in settled)
+    assert abs(rows[-1][6]) > 1.0  # the correction really moved the virtual torch
+    # where there is no seam: every frame sent for those images is a hold, with no number
+    no_seam = {r[0] for r in rows if not r[2]}
+    assert len(no_seam) >= 15
+    held = [f for f in sent if f["index"] in no_seam]
+    assert len(held) == len(no_seam)
+    assert all(f["flags"] & FLAG_HOLD and not f["flags"] & FLAG_VALID and f["dy_um"] == 0 for f in held)
+    # and the torch did not move while held
+    corr = {r[0]: r[6] for r in rows}
+    idx = sorted(no_seam)
+    assert np.ptp([corr[i] for i in idx[1:]]) < 1e-9
