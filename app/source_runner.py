@@ -84,9 +84,11 @@ class _ReaderThread(QThread):
     recording_stopped = Signal(int, str, int, str)  # generation, folder, frames, error ("" if fine)
 
     def __init__(self, generation: int, spec: str, options: dict[str, Any], catalog_path: Path | None,
-                 hold_at_end: bool = False) -> None:
+                 hold_at_end: bool = False, processors: Any = None) -> None:
         super().__init__()
         self.hold_at_end = hold_at_end
+        self._processors = processors or (lambda: ())
+        self._failed_processors: set[int] = set()
         self.generation = generation
         self.spec = spec
         self.options = options
@@ -172,6 +174,7 @@ class _ReaderThread(QThread):
                     break
                 t = time.monotonic()
                 self.frames_read += 1
+                self._process(frame)
                 with self._lock:
                     self._times.append(t)
                     was_empty = self._mailbox is None
@@ -185,6 +188,16 @@ class _ReaderThread(QThread):
         finally:
             self._close_writer()
             self._close_source()
+
+    def _process(self, frame: Any) -> None:
+        """Run the registered per-frame processors (every frame, in this thread)."""
+        for fn in self._processors():
+            try:
+                fn(frame)
+            except Exception:  # noqa: BLE001 - a broken processor must not stop the source
+                if id(fn) not in self._failed_processors:
+                    self._failed_processors.add(id(fn))
+                    log.error("frame processor %r failed: %s", fn, traceback.format_exc())
 
     def _hold(self) -> bool:
         """At the end of a seekable source: pause on its last frame. False if not seekable."""
@@ -313,6 +326,7 @@ class SourceRunner(QObject):
         self.frames_shown = 0
         self.recording_folder: str = ""
         self.last_frame: Any = None
+        self._processors: tuple = ()
 
     # ---------------------------------------------------------------- control
     def open(self, spec: str, **options: Any) -> None:
@@ -328,7 +342,9 @@ class SourceRunner(QObject):
         self.spec, self.source_name, self.nominal_fps = spec, "", 0.0
         self.error, self.latency_s, self.frames_shown, self.last_frame = "", None, 0, None
         catalog = Path(self.context.data_dir) / "catalog.sqlite"
-        t = _ReaderThread(self._generation, spec, opts, catalog, **run_opts)
+        gen = self._generation
+        t = _ReaderThread(gen, spec, opts, catalog, **run_opts,
+                          processors=lambda: self._processors if gen == self._generation else ())
         t.opened.connect(self._on_opened)
         t.frame_ready.connect(self._on_frame_ready)
         t.failed.connect(self._on_failed)
@@ -382,6 +398,17 @@ class SourceRunner(QObject):
         """Reader threads still running (the current one and retiring ones)."""
         ts = list(self._retiring) + ([self._thread] if self._thread is not None else [])
         return sum(1 for t in ts if t.isRunning())
+
+    # ---------------------------------------------------------------- per-frame processors
+    def add_processor(self, fn: Any) -> None:
+        """Call ``fn(frame)`` in the reader thread for **every** frame (also those the GUI drops),
+        e.g. to accumulate a scan. It must be quick, thread-safe and touch no widget; exceptions
+        are logged once and ignored."""
+        if fn not in self._processors:
+            self._processors = self._processors + (fn,)
+
+    def remove_processor(self, fn: Any) -> None:
+        self._processors = tuple(f for f in self._processors if f is not fn and f != fn)
 
     # ---------------------------------------------------------------- figures
     @property

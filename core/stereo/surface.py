@@ -178,10 +178,20 @@ def lowess_2d(
     zz = z[idx]
     support = (w.sum(1) > 1e-9) & (dist[:, 0] <= max_gap_mm)
     if degree == 2:
-        B = np.stack([np.ones_like(dx), dx, dy, dx * dx, dx * dy, dy * dy], -1)   # (Q, k, 6)
-        Bw = B * w[..., None]
-        A = np.einsum("qki,qkj->qij", Bw, B)
-        rhs = np.einsum("qki,qk->qi", Bw, zz)
+        # weighted moments M_ab = sum w dx^a dy^b (a + b <= 4) and R_ab = sum w z dx^a dy^b (a + b <= 2)
+        pw = {(0, 0): w}
+        for a in range(5):
+            for b_ in range(5 - a):
+                if (a, b_) == (0, 0):
+                    continue
+                pw[(a, b_)] = pw[(a - 1, b_)] * dx if a > 0 else pw[(a, b_ - 1)] * dy
+        mom = {k: v.sum(1) for k, v in pw.items()}
+        basis = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
+        A = np.empty((len(Q), 6, 6))
+        for i, (a1, b1) in enumerate(basis):
+            for j, (a2, b2) in enumerate(basis):
+                A[:, i, j] = mom[(a1 + a2, b1 + b2)]
+        rhs = np.stack([(pw[k] * zz).sum(1) for k in basis], -1)
         tr = np.trace(A, axis1=1, axis2=2)
         A += (1e-9 * tr)[:, None, None] * np.eye(6)
         okq = support & ((w > 0).sum(1) >= 6)

@@ -95,6 +95,23 @@ def test_camera_page_end_to_end(qtbot, ctx, page, tmp_path):
 
     page.grab().save("/tmp/camera_step.png")
 
+    # --- a smeared view is rejected by the solve; one click removes it and re-solves
+    from core.calib.detect import Detection
+    bad = page.views[7]
+    d = bad["det"]
+    smeared = Detection(True, d.image_points + np.random.default_rng(3).normal(0, 2.0, d.image_points.shape),
+                        d.object_points, d.point_ids, d.image_size)
+    assert page.add_view("smeared.png", bad["image"], smeared)
+    page.solve()
+    qtbot.waitUntil(lambda: page.result is not None and _idle(page), timeout=30000)
+    assert [v.name for v in page.result.rejected] == ["smeared.png"]
+    assert page.outlier_btn.isEnabled()
+    page.remove_outliers()
+    qtbot.waitUntil(lambda: page.result is not None and _idle(page), timeout=30000)
+    assert len(page.views) == 15 and "smeared.png" not in [v["name"] for v in page.views]
+    assert not page.result.rejected
+    res = page.result
+
     # --- save (atomic) and registration with the context
     out = tmp_path / "cal" / "camera.json"
     assert page.save(out) == out
@@ -105,12 +122,10 @@ def test_camera_page_end_to_end(qtbot, ctx, page, tmp_path):
 
     # --- verify on fresh views without re-solving
     page.clear_views()
-    for i in range(3 * scene.period + 2, 3 * scene.period + 5):  # the fourth pose again, held
-        ctx.frame_arrived.emit(scene.render(i))
-        qtbot.waitUntil(lambda: _idle(page), timeout=10000)
-    page.capture_now()
-    qtbot.waitUntil(lambda: _idle(page), timeout=10000)
-    assert page.views
+    from core.calib.detect import detect_target
+    for k, T in enumerate(random_board_poses(CAM, spec, 2, np.random.default_rng(99), tilt_deg=(20, 40))):
+        img, _ = render_board(CAM, T, spec, rng=rng, blur_sigma_px=0.7, supersample=1)
+        assert page.add_view(f"new{k}.png", img, detect_target(img, spec))
     page.verify_file(out)
     qtbot.waitUntil(lambda: page.verify_result is not None, timeout=10000)
     qtbot.waitUntil(lambda: _idle(page), timeout=5000)

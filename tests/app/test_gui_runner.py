@@ -41,6 +41,9 @@ def test_drops_frames_when_gui_is_behind_and_stops_bounded(qtbot, ctx, tmp_path)
     assert ctx.source_runner is runner
     got = []
     ctx.frame_arrived.connect(got.append)
+    processed = []
+    runner.add_processor(lambda f: processed.append(f.index))  # reader thread, every frame
+    runner.add_processor(lambda f: 1 / 0)                      # a broken one is contained
     runner.open(f"replay:{rec}")                               # at the recorded rate
     qtbot.waitUntil(lambda: len(got) >= 3, timeout=10000)
     last = got[-1].index
@@ -51,6 +54,8 @@ def test_drops_frames_when_gui_is_behind_and_stops_bounded(qtbot, ctx, tmp_path)
     assert got[n].index - last >= 15
     assert runner.frames_dropped >= 15
     assert 15 < runner.fps < 40
+    # processors saw every frame read, including the dropped ones
+    assert processed[: runner.frames_read - 1] == list(range(runner.frames_read - 1))
     t0 = time.monotonic()
     assert runner.shutdown(3000)
     assert time.monotonic() - t0 < 3.5

@@ -15,7 +15,7 @@ from core.sources import SimulatedSource
 
 def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
     a, b, _ = pty_pair
-    src = SimulatedSource("ktig", realtime=False, seed=6, no_seam=[(30.0, 36.0)], frames=135)
+    src = SimulatedSource("ktig", realtime=False, seed=6, no_seam=[(22.0, 28.0)], frames=105)
     ctl = VirtualController(b, scene=src.scene, gain=0.5).start()
     sent: list[dict] = []
     link = SerialLink(a, on_event=lambda k, i: sent.append(i) if k == "sent" else None)
@@ -36,13 +36,15 @@ def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
         ctl.stop()
     c = ctl.stats()
     assert c.crc_errors == 0 and c.lost == 0 and c.repeated == 0
-    assert summary.frames_processed == 135
+    assert summary.frames_processed == 105
     # starts 1.5 mm off the seam; converges within the first 40 frames and stays on it
     first = rows[0]
     assert abs(first[4]) > 1.3
-    settled = [r for r in rows if 40 <= r[0] < 90 and r[2]]
+    settled = [r for r in rows if r[0] >= 40 and r[2]]
     assert max(abs(r[4]) for r in settled) < 0.06, max(abs(r[4]) for r in settled)
-    assert abs(rows[-1][6]) > 1.0  # the correction really moved the virtual torch
+    # the torch really moved: its correction now equals the programmed path's offset from the seam
+    programmed = src.scene.programmed_deviation(rows[-1][1])
+    assert abs(rows[-1][6] - programmed) < 0.06
     # where there is no seam: every frame sent for those images is a hold, with no number
     no_seam = {r[0] for r in rows if not r[2]}
     assert len(no_seam) >= 15

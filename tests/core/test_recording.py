@@ -121,3 +121,17 @@ def test_not_a_recording(tmp_path):
     (tmp_path / "manifest.json").write_text('{"format": "other"}')
     with pytest.raises(InputError, match="not a Weldscope recording"):
         open_recording(tmp_path)
+
+
+def test_atomic_write_keeps_old_file_on_failure_and_normal_permissions(tmp_path):
+    import stat
+
+    from core.io.atomic import write_json_atomic
+
+    p = tmp_path / "cal.json"
+    write_json_atomic(p, {"a": 1})
+    assert stat.S_IMODE(p.stat().st_mode) & 0o044  # readable by others like any saved file
+    with pytest.raises(TypeError):
+        write_json_atomic(p, {"a": object()})
+    assert json.loads(p.read_text()) == {"a": 1}
+    assert [q.name for q in tmp_path.iterdir()] == ["cal.json"]  # no temp file left behind

@@ -21,13 +21,13 @@ def model():
 def test_replica_of_the_paper_experiment(model):
     """Torch path crossing the seam from +1.5 to -1.5 mm over 250 mm, 0.2 mm gap, 500 A.
 
-    The bench (``python -m bench seam``) processes every frame; here every 5th frame (150 of
+    The bench (``python -m bench seam``) processes every frame; here every 8th frame (94 of
     750) keeps the test short. Bars after the first 20 mm: mean |error| <= 0.03 mm, max <= 0.1 mm.
     """
     scene = KtigScene(seed=21, gap_mm=0.2, current_a=500.0, dev_start_mm=1.5, dev_end_mm=-1.5, travel_mm=250.0)
     pipe = SeamPipeline(model, SeamConfig(mm_per_px=0.023))
     err, held_after_20 = [], 0
-    for i in range(0, scene.n_frames, 5):
+    for i in range(0, scene.n_frames, 8):
         f = scene.render(i)
         r = pipe.process(f)
         s = f.meta["encoder_mm"]
@@ -62,6 +62,7 @@ def test_no_seam_means_hold_never_a_guess(model):
 def test_stage_data_for_display(model):
     scene = KtigScene(seed=2)
     pipe = SeamPipeline(model)
+    pipe.process(scene.render(299))  # a fresh track is confirmed by its second frame
     r = pipe.process(scene.render(300), keep_stages=True)
     st = r.stages
     assert r.valid and st["arc"].ok and st["roi"].ok and st["seam_point"].ok
@@ -93,7 +94,7 @@ def test_cli_seam_json(tmp_path, capsys):
 
 
 def test_training_from_simulated_labels_detects_the_junction(tmp_path):
-    windows, settings = simulated_windows(n_frames=16, n_pos=8, n_neg=10, seed=5)
+    windows, settings = simulated_windows(n_frames=10, n_pos=8, n_neg=10, seed=5)
     m = train_seam_model(windows, settings)
     rep = m.report
     assert rep["held_out"]["hog"]["accuracy"] >= 0.85

@@ -15,6 +15,7 @@ ticked, and ``Frame.meta["overlay_uv_px"]`` (N x 2) when a pipeline provides it.
 """
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -33,9 +34,13 @@ SCENE_UPDATE_MS = 200
 
 
 class ScanBuffer:
-    """Points of the current pass (mm), restarted when the encoder runs backwards."""
+    """Points of the current pass (mm), restarted when the encoder runs backwards.
+
+    Thread-safe: ``feed(frame)`` runs in the source's reader thread for every frame (registered
+    with ``SourceRunner.add_processor``), ``points()`` on the GUI thread."""
 
     def __init__(self, max_points: int = MAX_SCAN_POINTS) -> None:
+        self._lock = threading.Lock()
         self.max_points = max_points
         self.chunks: list[np.ndarray] = []
         self.count = 0
@@ -44,27 +49,41 @@ class ScanBuffer:
         self.version = 0
 
     def clear(self) -> None:
+        with self._lock:
+            self._clear()
+
+    def _clear(self) -> None:
         self.chunks, self.count, self.last_encoder = [], 0, None
         self.version += 1
 
+    def feed(self, frame: Any) -> None:
+        """Add a frame's points (see ``frame_points``) and follow its encoder."""
+        enc = (frame.meta or {}).get("encoder_mm")
+        enc = float(enc) if isinstance(enc, (int, float)) else None
+        pts, kind = frame_points(frame)
+        self.add(pts if pts is not None else np.zeros((0, 3)), enc, kind)
+
     def add(self, pts: np.ndarray, encoder_mm: float | None, kind: str) -> None:
-        if encoder_mm is not None and self.last_encoder is not None and encoder_mm < self.last_encoder - 1e-6:
-            self.clear()
-        if encoder_mm is not None:
-            self.last_encoder = encoder_mm
         pts = np.asarray(pts, float).reshape(-1, 3)
         pts = pts[np.isfinite(pts).all(axis=1)]
-        if not len(pts):
-            return
-        self.kind = kind
-        self.chunks.append(pts)
-        self.count += len(pts)
-        while self.count > self.max_points and len(self.chunks) > 1:
-            self.count -= len(self.chunks.pop(0))
-        self.version += 1
+        with self._lock:
+            if encoder_mm is not None and self.last_encoder is not None and encoder_mm < self.last_encoder - 1e-6:
+                self._clear()
+            if encoder_mm is not None:
+                self.last_encoder = encoder_mm
+            if not len(pts):
+                return
+            self.kind = kind
+            self.chunks.append(pts)
+            self.count += len(pts)
+            while self.count > self.max_points and len(self.chunks) > 1:
+                self.count -= len(self.chunks.pop(0))
+            self.version += 1
 
     def points(self) -> np.ndarray:
-        return np.concatenate(self.chunks) if self.chunks else np.zeros((0, 3))
+        with self._lock:
+            chunks = list(self.chunks)
+        return np.concatenate(chunks) if chunks else np.zeros((0, 3))
 
 
 def frame_points(frame: Any) -> tuple[np.ndarray | None, str]:
@@ -132,6 +151,9 @@ class LiveMode(QWidget):
         context.frame_arrived.connect(self.on_frame)
         context.source_changed.connect(self._on_source_changed)
         runner = getattr(context, "source_runner", None)
+        self._fed_by_runner = runner is not None and hasattr(runner, "add_processor")
+        if self._fed_by_runner:
+            runner.add_processor(self.scan.feed)     # every frame, in the reader thread
         if runner is not None:
             runner.recording_changed.connect(self._on_recording_changed)
             runner.opened.connect(self._on_opened)
@@ -238,11 +260,8 @@ class LiveMode(QWidget):
         meta = frame.meta or {}
         enc = meta.get("encoder_mm")
         enc = float(enc) if isinstance(enc, (int, float)) else None
-        pts, kind = frame_points(frame)
-        if pts is not None:
-            self.scan.add(pts, enc, kind)
-        elif enc is not None:
-            self.scan.add(np.zeros((0, 3)), enc, "")
+        if not self._fed_by_runner:
+            self.scan.feed(frame)
         T = meta.get("T_work_sensor")
         if T is not None:
             try:
@@ -479,6 +498,9 @@ class LiveMode(QWidget):
         self._shown_version = -1
 
     def closeEvent(self, event) -> None:  # noqa: N802
+        runner = getattr(self.context, "source_runner", None)
+        if self._fed_by_runner and runner is not None:
+            runner.remove_processor(self.scan.feed)
         self._scene_timer.stop()
         self._stats_timer.stop()
         self.scene.close()

@@ -415,7 +415,7 @@ class SurfacePage(QWidget):
         lo, hi = ext
         c = 0.5 * (lo + hi)
         span = float(np.max(hi[:2] - lo[:2]))
-        self.scene.set_view(c + span * np.array([-0.55, -0.75, 0.6]), c)
+        self.scene.set_view(c + span * np.array([-1.0, -1.5, 1.4]), c)
 
     def shutdown(self) -> None:
         self.timer.stop()
