@@ -17,7 +17,6 @@ from __future__ import annotations
 import logging
 import os
 import sys
-from typing import Any
 
 from PySide6.QtCore import QByteArray, Qt, QTimer, Signal
 from PySide6.QtGui import QIcon
@@ -56,11 +55,21 @@ def ensure_app(argv: list[str] | None = None) -> QApplication:
     icon = resources.path("weldscope.svg")
     if icon.exists():
         app.setWindowIcon(QIcon(str(icon)))
+    if not app.property("weldscope_quit_hook"):
+        app.aboutToQuit.connect(close_all_views)
+        app.setProperty("weldscope_quit_hook", True)
     if not app.property("weldscope_styled"):
         app.setStyle("Fusion")
         app.setStyleSheet(resources.stylesheet())
         app.setProperty("weldscope_styled", True)
     return app
+
+
+def close_all_views() -> None:
+    """Finalise every 3-D view still open (safety net on quit: VTK must not outlive Qt)."""
+    for w in QApplication.allWidgets():
+        if isinstance(w, Scene3D) and not w.closed:
+            w.close()
 
 
 def check_display() -> None:

@@ -74,7 +74,10 @@ def _marker_prims(spec: TargetSpec, ox: float, oy: float) -> list[Prim]:
                 if black and c0 is None:
                     c0 = q
                 elif not black and c0 is not None:
-                    prims.append(Prim("rect", (ox + x0 + c0 * cell, oy + y0 + r * cell, (q - c0) * cell, cell)))
+                    # A 0.02 mm bleed downwards hides the hairline seams viewers draw between
+                    # abutting rows (markers only; the chessboard corners are not touched).
+                    bleed = 0.02 if r < cells - 1 else 0.0
+                    prims.append(Prim("rect", (ox + x0 + c0 * cell, oy + y0 + r * cell, (q - c0) * cell, cell + bleed)))
                     c0 = None
     return prims
 
@@ -110,10 +113,15 @@ def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[
     prims.append(Prim("frame", (x_sheet, y_sheet, sheet_w, sheet_h), 0.7))
     ax = min(spec.pitch_mm * 1.5, spec.quiet_mm * 2, 20.0)
     ay = oy + sy0 + spec.quiet_mm * 0.45
+    head = min(2.0, ax / 4)
     prims.append(Prim("line", (ox, ay, ox + ax, ay, 0.3), 0.5))
+    prims.append(Prim("line", (ox + ax - head, ay - head / 2, ox + ax, ay, 0.3), 0.5))
+    prims.append(Prim("line", (ox + ax - head, ay + head / 2, ox + ax, ay, 0.3), 0.5))
     prims.append(Prim("text", (ox + ax + 1, ay + 1.0, 2.5, "x"), 0.5))
     axx = ox + sx0 + spec.quiet_mm * 0.45
     prims.append(Prim("line", (axx, oy, axx, oy + ax, 0.3), 0.5))
+    prims.append(Prim("line", (axx - head / 2, oy + ax - head, axx, oy + ax, 0.3), 0.5))
+    prims.append(Prim("line", (axx + head / 2, oy + ax - head, axx, oy + ax, 0.3), 0.5))
     prims.append(Prim("text", (axx - 1.0, oy + ax + 3, 2.5, "y"), 0.5))
     ly = y_sheet + sheet_h + 4.5
     lx = max(PAGE_MARGIN_MM, x_sheet)

@@ -26,6 +26,7 @@ class ViewErrorChart(QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         self.plot = pg.PlotWidget(background="#202020")
         self.plot.setLabel("left", "RMS error (px)")
+        self.plot.getAxis("left").enableAutoSIPrefix(False)
         self.plot.setLabel("bottom", "view")
         self.plot.showGrid(x=False, y=True, alpha=0.3)
         self.plot.setMouseEnabled(x=False, y=False)

@@ -97,11 +97,17 @@ def handler(args: argparse.Namespace) -> int:
     window = MainWindow(context, persist=False)
     window.resize(w, h)
     window.show_workspace(args.workspace)
+    problem = ""
     if args.mode and not window.inspect.select_mode(args.mode):
-        raise InputError(f"No inspect mode '{args.mode}'. Known: {', '.join(m.key for m in window.inspect.modes)}.")
-    if args.step and not window.calibrate.select_step(args.step):
+        problem = f"No inspect mode '{args.mode}'. Known: {', '.join(m.key for m in window.inspect.modes)}."
+    elif args.step and not window.calibrate.select_step(args.step):
         known = ", ".join(s.key for s in window.calibrate.steps) or "none installed"
-        raise InputError(f"No calibration step '{args.step}'. Known: {known}.")
+        problem = f"No calibration step '{args.step}'. Known: {known}."
+    if problem:
+        window.shutdown()          # finalise VTK before the error leaves (else the exit aborts)
+        window.close()
+        finish_threads()
+        raise InputError(problem)
     window.show()
     frames = {"n": 0}
     context.frame_arrived.connect(lambda f: frames.__setitem__("n", frames["n"] + 1))

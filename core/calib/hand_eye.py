@@ -16,20 +16,27 @@ Both are written with G_i = ``T_base_flange_i`` (eye-in-hand) or ``inv(T_base_fl
 Procedure of ``calibrate_hand_eye``:
 1. pose-set check (``core.calib.pose_diversity``): too few poses, too little rotation or all
    rotations about one axis are refused with a message naming the missing move;
-2. board pose per view by PnP (``cv2.solvePnP``, iterative LM from IPPE);
+2. board pose per view by PnP (``cv2.solvePnP``, IPPE then iterative LM);
 3. OpenCV's Tsai, Park, Horaud, Andreff and Daniilidis methods as initialisers; every result is
-   guarded (non-finite, non-orthonormal or wildly inconsistent -> discarded with a note);
+   guarded (OpenCV exception, NaN, non-orthonormal -> discarded with a note, never used);
    Y follows from each X by a chordal mean over the views;
-4. joint non-linear refinement (``scipy.optimize.least_squares``) of X and Y on the
-   reprojection error of all corners of all views, started from the best initialiser;
-5. residuals of every candidate: reprojection RMS/max (px); and "through the board": the board
-   pose implied by each view (``G_i X T_cam_board_i``) against Y, as RMS/max corner distance
-   (mm) and rotation angle (deg).
-The result holds every method's candidate side by side and names the best (lowest px RMS).
+4. joint non-linear refinement (``scipy.optimize.least_squares``, LM, analytic Jacobian) of X
+   and Y on the reprojection error of all corners of all views, started from the best
+   initialiser. The reported flange poses are measurements too: each gets a 6-dof correction
+   with a Gaussian prior of the robot's pose noise (``pose_sigma_mm``/``pose_sigma_deg``), which
+   makes this the maximum-likelihood estimate under image and robot noise (``_Problem``);
+5. residuals of every candidate, with the poses as reported: reprojection RMS/max (px); "through
+   the board": the board pose implied by each view (``G_i X T_cam_board_i``) against Y, as
+   RMS/max corner distance (mm) and rotation angle (deg); the pose corrections the candidate
+   implies; and a score sqrt(2 cost / dof) of the joint likelihood (~1 when the noise explains
+   the residuals).
+The result holds every method's candidate side by side and names the best (lowest score);
+``HandEyeResult.acceptable`` is False when even the best score exceeds ``ACCEPT_SCORE``.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -609,8 +616,6 @@ def calibrate_hand_eye(
     Raises:
         InputError for mismatched inputs, CalibrationError for degenerate poses or no usable method.
     """
-    import time
-
     if setup not in SETUPS:
         raise InputError(f"Unknown hand-eye setup '{setup}'; use eye-in-hand or eye-to-hand.")
     if len(T_base_flange) != len(views):

@@ -193,7 +193,7 @@ def measure_grooves(
     z_mm: np.ndarray,
     min_depth_mm: float = 0.15,
     min_width_mm: float = 1.0,
-    edge_exclusion_mm: float = 0.25,
+    edge_exclusion_mm: float = 0.1,
     side_mm: float = 4.0,
 ) -> list[Groove]:
     """Circular-arc grooves (concave, below the top surface) in a profile (x, z sensor frame).
@@ -229,13 +229,21 @@ def measure_grooves(
         side = top & (((x < xl - edge_exclusion_mm) & (x > xl - side_mm - edge_exclusion_mm))
                       | ((x > xr + edge_exclusion_mm) & (x < xr + side_mm + edge_exclusion_mm)))
         if side.sum() >= 10 and np.any(x[side] < xl) and np.any(x[side] > xr):
-            la, lb = _fit_line(x[side], z[side])
+            la, lb, _k = _robust_line(x[side], z[side])
         else:
             la, lb = a, b
         inner = (x > xl + edge_exclusion_mm) & (x < xr - edge_exclusion_mm) & ((la * x + lb) - z > min_depth_mm)
         if inner.sum() < 10:
             continue
-        xc, zc, R, rms = fit_circle(x[inner], z[inner])
+        xi, zi = x[inner], z[inner]
+        for _ in range(3):  # trim gross outliers (a stray stripe point on a steep wall)
+            xc, zc, R, rms = fit_circle(xi, zi)
+            r = np.hypot(xi - xc, zi - zc) - R
+            s_r = 1.4826 * np.median(np.abs(r)) + 1e-9
+            keep = np.abs(r) < 3.5 * s_r
+            if keep.all() or keep.sum() < 10:
+                break
+            xi, zi = xi[keep], zi[keep]
         # intersect the circle with z = la x + lb: (x - xc)^2 + (la x + lb - zc)^2 = R^2
         A2 = 1 + la * la
         B2 = 2 * (la * (lb - zc) - xc)
@@ -248,7 +256,7 @@ def measure_grooves(
         width = float((x2 - x1) * np.sqrt(A2))  # chord length along the top line
         # depth: distance from the top line to the circle's lowest point (perpendicular)
         depth = float(R - (zc - (la * xc + lb)) / np.sqrt(A2)) if zc > la * xc + lb - R else float("nan")
-        grooves.append(Groove(float(x1), float(x2), width, depth, R, xc, int(inner.sum()), rms))
+        grooves.append(Groove(float(x1), float(x2), width, depth, R, xc, int(len(xi)), rms))
     return grooves
 
 

@@ -172,6 +172,15 @@ class HandEyeScene:
         }
         return Frame(index=fi, t_s=fi / self.nominal_fps, image=img, meta=meta)
 
+    def preview(self, k: int) -> np.ndarray:
+        """The image pose k would give, without moving the robot (no state change; thread-safe to read)."""
+        img, _ = render_board(
+            self.camera, self.T_cam_board(k), self.spec, rng=np.random.default_rng([self.seed, 2, k]),
+            supersample=self.supersample, read_noise_dn=self.read_noise_dn, blur_sigma_px=self.blur_sigma_px,
+            background="room",
+        )
+        return img
+
     def render(self, index: int) -> Frame:
         k = (int(index) // max(1, self.hold_frames)) % self.n_poses
         return self.capture(k, frame_index=int(index))

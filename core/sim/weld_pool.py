@@ -96,7 +96,7 @@ class WeldPoolScene:
     rig: StereoRig = field(default_factory=default_rig)
     shape: PoolShape = field(default_factory=PoolShape)
     look: PoolAppearance = field(default_factory=PoolAppearance)
-    supersample: int = 2
+    supersample: int = 1           #: sub-pixel samples per axis (the benchmark uses 2)
     noise: bool = True
     texture: bool = True          #: False: a pool without oxides, tracers or plate texture
     glare: bool = True            #: arc column, halo and specular highlights

@@ -1,10 +1,12 @@
 """Pool surface from the triangulated points (paper 002 section 7.1).
 
 * **LOWESS** (locally weighted regression, Cleveland 1979) in two dimensions: at every query
-  (x, y) the heights of the neighbouring points are fitted by a plane z = a + b dx + c dy with
-  tricube weights w = (1 - (d / h)^3)^3 and the estimate is a. The paper's window is 6 px; it is
-  converted to mm with the image scale at the pool (``mm_per_px``), and, because a window must
-  hold enough points to fit a plane, the bandwidth is h = max(window, distance to the
+  (x, y) the heights of the neighbouring points are fitted by a local polynomial in (dx, dy)
+  with tricube weights w = (1 - (d / h)^3)^3 and the estimate is its constant term. Degree 2
+  (quadratic, the default) has no curvature bias on the bowl of the pool (a local plane reads
+  a concave bowl ~0.02 mm too high); degree 1 (plane) is available. The paper's window is 6 px;
+  it is converted to mm with the image scale at the pool (``mm_per_px``), and because a window
+  must hold enough points for the fit, the bandwidth is h = max(window, distance to the
   ``min_points``-th neighbour) (LOWESS's usual nearest-neighbour span as a floor). Two robust
   iterations re-weight the points by the bisquare of their residuals (6 x the median absolute
   residual), which removes the remaining mismatches and spatter droplets that sit above the
@@ -39,10 +41,10 @@ from scipy.spatial import cKDTree
 @dataclass
 class SurfaceConfig:
     window_px: float = 6.0          #: LOWESS window (paper: 6 px), converted with mm_per_px
-    min_points: int = 10            #: the bandwidth covers at least this many points
-    degree: int = 1                 #: local polynomial degree (1 linear, 2 quadratic)
+    min_points: int = 20            #: the bandwidth covers at least this many points
+    degree: int = 2                 #: local polynomial degree (2: quadratic, no curvature bias)
     robust_iterations: int = 2
-    grid_mm: float = 0.15           #: node spacing of the surface grid
+    grid_mm: float = 0.2            #: node spacing of the surface grid
     max_gap_mm: float = 0.5         #: no estimate farther than this from every point
     plate_z_mm: float = 0.0         #: world z of the plate surface (depth reference)
     symmetry_search_mm: float = 1.5 #: the symmetry plane is searched this far around the lowest point
@@ -167,7 +169,7 @@ def lowess_2d(
     w_pt = np.ones(n) if weights is None else np.asarray(weights, float)
     if nbrs is None:
         tree = tree or cKDTree(P)
-        nbrs = Neighbourhoods.build(tree, Q, 2 * max(min_points, 3), n)
+        nbrs = Neighbourhoods.build(tree, Q, max(min_points, 3) + 6, n)
     dist, idx = nbrs.dist, nbrs.idx
     kk = min(max(min_points, 3), dist.shape[1]) - 1
     h = np.maximum(window_mm, dist[:, kk]) * 1.0001
@@ -305,7 +307,7 @@ def reconstruct_surface(
     tree = cKDTree(xy)
     wts = np.ones(n)
     zs = z.copy()
-    nb_pts = Neighbourhoods.build(tree, xy, 2 * max(cfg.min_points, 3), n)
+    nb_pts = Neighbourhoods.build(tree, xy, max(cfg.min_points, 3) + 6, n)
     for it in range(cfg.robust_iterations + 1):
         # leave-in LOWESS at the points themselves (residuals for the robustness weights)
         zs = lowess_2d(xy, z, xy, window, cfg.min_points, wts, nbrs=nb_pts, degree=cfg.degree)

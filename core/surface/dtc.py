@@ -19,8 +19,10 @@ Written from the paper's text; there is no other reference implementation. Steps
 
 Interpretations the text leaves open, stated here: x is the column and y the row index; the
 Lmax - 1 differences of rule (ii) are those between the 4k-windows (k = 2..Lmax); rule (iii)
-searches k = 1..Lmax (k_max = 0 is reserved for boundary points, rule (i)); image borders are
-mirrored (the paper "ignores the image boundary"); E_min is the minimum over k = 0..Lmax.
+searches k = 1..Lmax (k_max = 0 is reserved for boundary points, rule (i)); window means use
+mirrored data at the image borders and an eccentric window past the last column/row takes the
+last window's value (the paper "ignores the image boundary"); E_min is the minimum over
+k = 0..Lmax.
 
 All thresholds scale with f, so DTC does not depend on the gain or offset of the heights ->
 grey mapping: it measures the lateral size of texture primitives in pixels, not their height.
@@ -71,7 +73,7 @@ class DTCResult:
 
 
 class _BoxMeans:
-    """Window means of a mirrored image by one integral image."""
+    """Window means of a mirrored image by one integral image (used by the Tamura coarseness)."""
 
     def __init__(self, f: np.ndarray, pad: int) -> None:
         self.ny, self.nx = f.shape
@@ -89,13 +91,6 @@ class _BoxMeans:
         return s * (1.0 / (h * w))
 
 
-def _window_mean(box: _BoxMeans, k: int, dy: int = 0, dx: int = 0) -> np.ndarray:
-    """A_k at (x + dx, y + dy) for every pixel."""
-    if k == 0:
-        return box.mean(dy - 1, dx - 1, 3, 3)
-    return box.mean(dy - 2 * k, dx - 2 * k, 4 * k, 4 * k)
-
-
 def local_nonzero_maxima_mean(e0: np.ndarray) -> float:
     """t_M: mean of the values of E_0 that are local maxima of their 3 x 3 neighbourhood and > 0."""
     e = np.ascontiguousarray(e0, np.float32)
@@ -104,17 +99,36 @@ def local_nonzero_maxima_mean(e0: np.ndarray) -> float:
     return float(e0[peaks].mean()) if np.any(peaks) else 0.0
 
 
+def window_means(f: np.ndarray, k: int) -> np.ndarray:
+    """A_k of Eq. 6 at every pixel: the 4k x 4k window x-2k .. x+2k-1 (3 x 3 centred for k = 0),
+    mirrored data at the borders (OpenCV box filter, BORDER_REFLECT_101)."""
+    if k == 0:
+        return cv2.boxFilter(f, -1, (3, 3), borderType=cv2.BORDER_REFLECT_101)
+    return cv2.boxFilter(f, -1, (4 * k, 4 * k), anchor=(2 * k, 2 * k), borderType=cv2.BORDER_REFLECT_101)
+
+
 def energy_stack(f: np.ndarray, lmax: int = DEFAULT_LMAX) -> np.ndarray:
-    """E_k (Eq. 7, 8, 10) for k = 0..Lmax, shape (Lmax + 1, H, W), float32."""
+    """E_k (Eq. 7, 8, 10) for k = 0..Lmax, shape (Lmax + 1, H, W), float32.
+
+    The eccentric window A_k'(x + rho) of a pixel within rho of the last column (row) takes the
+    value of the last window (replicated): the paper ignores the image boundary.
+    """
     f = np.ascontiguousarray(f, np.float64)
-    _, rho_max = window_pair(lmax, lmax)
-    box = _BoxMeans(f, pad=2 * lmax + rho_max + 2)
+    ny, nx = f.shape
+    means: dict[int, np.ndarray] = {}
+    shifted: dict[tuple[int, int], np.ndarray] = {}
     out = np.empty((lmax + 1,) + f.shape, np.float32)
     for k in range(lmax + 1):
         kp, rho = window_pair(k, lmax)
-        a = _window_mean(box, k)
-        eh = np.abs(_window_mean(box, kp, 0, rho) - a)
-        ev = np.abs(_window_mean(box, kp, rho, 0) - a)
+        if k not in means:
+            means[k] = window_means(f, k)
+        if kp not in means:
+            means[kp] = window_means(f, kp)
+        if (kp, rho) not in shifted:
+            shifted[(kp, rho)] = cv2.copyMakeBorder(means[kp], 0, rho, 0, rho, cv2.BORDER_REPLICATE)
+        a, bp = means[k], shifted[(kp, rho)]
+        eh = np.abs(bp[:ny, rho:rho + nx] - a)
+        ev = np.abs(bp[rho:rho + ny, :nx] - a)
         np.maximum(eh, ev, out=eh)
         out[k] = eh
     return out

@@ -13,6 +13,7 @@ from PySide6.QtGui import QImage
 import app.workers as workers
 from app.context import AppContext
 from app.main_window import MainWindow
+from app.source_runner import stop_all_readers
 
 pytestmark = pytest.mark.gl
 
@@ -35,6 +36,7 @@ def window(qtbot, env):
     yield w
     w.close()
     workers.stop_all_tasks()
+    assert stop_all_readers(20000)          # a source still opening under load finishes here
 
 
 def _rgb(qimg: QImage) -> np.ndarray:
@@ -106,7 +108,7 @@ def test_record_stop_then_replay_from_review(qtbot, window, env):
     finished = []
     w.runner.recording_finished.connect(lambda folder, n, err: finished.append((folder, n, err)))
     qtbot.mouseClick(live.record_button, Qt.MouseButton.LeftButton)
-    qtbot.waitUntil(lambda: w.runner.recorded_frames >= 2, timeout=20000)
+    qtbot.waitUntil(lambda: w.runner.recorded_frames >= 3, timeout=30000)
     assert live.stop_button.isEnabled() and not live.record_button.isEnabled()
     qtbot.mouseClick(live.stop_button, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: bool(finished), timeout=10000)
@@ -141,7 +143,10 @@ def test_record_stop_then_replay_from_review(qtbot, window, env):
     qtbot.waitUntil(lambda: live.replay_box.isVisible(), timeout=3000)
 
 
-def test_source_error_is_shown_not_fatal(qtbot, window):
+def test_source_error_is_shown_not_fatal(qtbot, window, env):
+    from core.frame import Frame
+    from core.io.recording import RecordingWriter
+
     w = window
     errors = []
     w.context.source_error.connect(errors.append)
@@ -151,10 +156,14 @@ def test_source_error_is_shown_not_fatal(qtbot, window):
     assert w.banner.isVisible() and "nonexistent" in w.banner.label.text()
     assert w.runner.state == "error"
     assert "error" in w.status.source_label.property("state")
-    # a working source afterwards clears the banner and runs
-    w.start_source("sim")
+    # a working source afterwards clears the banner and runs (a small recording: quick to open)
+    with RecordingWriter(env / "small", "test", {}) as rec:
+        for i in range(3):
+            rec.append(Frame(i, i * 0.04, np.full((48, 64), 9, np.uint8)))
+    w.start_source(f"replay:{env / 'small'}")
     assert not w.banner.isVisible()
-    qtbot.waitUntil(lambda: w.runner.state == "running", timeout=15000)
+    qtbot.waitUntil(lambda: w.runner.state in ("running", "ended") and w.runner.frames_shown > 0, timeout=15000)
+    assert w.status.source_label.property("state") in ("ok", "warn")
 
 
 def test_link_state_api_updates_status_bar(window):

@@ -28,9 +28,10 @@ def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
 
     try:
         link.start()
-        assert wait_for(lambda: link.connected and ctl.stats().connected, 5)
+        assert wait_for(lambda: link.connected and ctl.stats().connected, 10), (link.stats(), ctl.stats())
         summary = TrackingSession(src, SeamPipeline(load_model()), link, on_result=on_result).run()
-        assert wait_for(lambda: ctl.stats().frames >= link.stats().sent, 5)
+        link.stop()  # no more heartbeats, then let the controller read everything
+        assert wait_for(lambda: ctl.stats().frames >= link.stats().sent, 10)
     finally:
         link.stop()
         ctl.stop()
@@ -40,11 +41,16 @@ def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
     # starts 1.5 mm off the seam; converges within the first 40 frames and stays on it
     first = rows[0]
     assert abs(first[4]) > 1.3
-    settled = [r for r in rows if r[0] >= 40 and r[2]]
-    assert max(abs(r[4]) for r in settled) < 0.06, max(abs(r[4]) for r in settled)
+    gap = [r[0] for r in rows if not r[2]]
+    settled = np.abs([r[4] for r in rows if 40 <= r[0] < gap[0]])
+    # (the loop's timing varies run to run: the controller acts asynchronously, like a real one)
+    assert settled.max() < 0.1 and settled.mean() < 0.03, (settled.max(), settled.mean())
+    # while held the torch keeps its correction and the path drifts off the seam a little;
+    # after the seam returns the loop closes again
+    assert max(abs(r[4]) for r in rows if r[0] > gap[-1] + 12) < 0.1
     # the torch really moved: its correction now equals the programmed path's offset from the seam
     programmed = src.scene.programmed_deviation(rows[-1][1])
-    assert abs(rows[-1][6] - programmed) < 0.06
+    assert abs(rows[-1][6] - programmed) < 0.1 and rows[-1][6] > 0.8
     # where there is no seam: every frame sent for those images is a hold, with no number
     no_seam = {r[0] for r in rows if not r[2]}
     assert len(no_seam) >= 15

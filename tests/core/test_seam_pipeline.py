@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from core.seam.deviation import FilterParams
 from core.seam.model_file import load_model, save_model
 from core.seam.pipeline import SeamConfig, SeamPipeline
 from core.seam.training import simulated_windows, train_seam_model
@@ -25,7 +26,9 @@ def test_replica_of_the_paper_experiment(model):
     750) keeps the test short. Bars after the first 20 mm: mean |error| <= 0.03 mm, max <= 0.1 mm.
     """
     scene = KtigScene(seed=21, gap_mm=0.2, current_a=500.0, dev_start_mm=1.5, dev_end_mm=-1.5, travel_mm=250.0)
-    pipe = SeamPipeline(model, SeamConfig(mm_per_px=0.023))
+    # frames 0.53 s apart here, so the filter must not restart its track between them (it does
+    # after 0.5 s without a value, which is right live and wrong for a subsampled replay)
+    pipe = SeamPipeline(model, SeamConfig(mm_per_px=0.023, filter=FilterParams(max_gap_s=2.0)))
     err, held_after_20 = [], 0
     for i in range(0, scene.n_frames, 8):
         f = scene.render(i)

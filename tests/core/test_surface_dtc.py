@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from core.sim.specimens import COMPARISON_GRADES, comparison_specimen
-from core.surface.dtc import _BoxMeans, _window_mean, deviation_ratio, dtc, energy_stack, window_pair
+from core.surface.dtc import deviation_ratio, dtc, energy_stack, window_means, window_pair
 from core.surface.segments import segment_figures
 from core.surface.tamura import tamura_coarseness
 
@@ -39,11 +39,10 @@ def _brute_A(f, k, x, y):
 
 def test_window_means_and_energies_brute_force(rng):
     f = rng.standard_normal((60, 70))
-    box = _BoxMeans(f, pad=30)
     e = energy_stack(f, lmax=5)
     for (x, y) in [(30, 25), (12, 40), (55, 10)]:
         for k in range(6):
-            assert _window_mean(box, k)[y, x] == pytest.approx(_brute_A(f, k, x, y), abs=1e-12)
+            assert window_means(f, k)[y, x] == pytest.approx(_brute_A(f, k, x, y), abs=1e-12)
             kp, rho = window_pair(k, 5)
             eh = abs(_brute_A(f, kp, x + rho, y) - _brute_A(f, k, x, y))
             ev = abs(_brute_A(f, kp, x, y + rho) - _brute_A(f, k, x, y))

@@ -109,3 +109,14 @@ def test_grading_compatibility():
         t.check_compatible(0.02, 0.8)
     with pytest.raises(CompatibilityError, match="cut-off"):
         t.check_compatible(0.05, 2.5)
+
+
+def test_default_grading_file_is_what_calibration_gives():
+    """resources/grading_default.json is reproducible: calibrating on the same reference specimens
+    (bench roughness --write-grading) gives the same thresholds."""
+    from bench.roughness import calibrate_default
+
+    t = calibrate_default()
+    stored = load_grading()
+    assert t.primary.thresholds == pytest.approx(stored.primary.thresholds, rel=1e-9)
+    assert t.labels == stored.labels

@@ -105,6 +105,8 @@ class HandEyePage(QWidget):
         self.camera_note = ""
         self._latest_frame = None
         self._task = None
+        self._preview_task = None
+        self._preview_pending: int | None = None
         self._scene3d = None
         self.saved_path: Path | None = None
         self._build()
@@ -115,6 +117,7 @@ class HandEyePage(QWidget):
         if hasattr(context, "frame_arrived"):
             context.frame_arrived.connect(self._on_frame)
         self._refresh()
+        self.request_table.selectRow(0)
 
     # ------------------------------------------------------------------ UI
     def _build(self) -> None:
@@ -186,7 +189,6 @@ class HandEyePage(QWidget):
         self.request_text.setWordWrap(True)
         self.request_text.setObjectName("pageSubtitle")
         rl.addWidget(self.request_text)
-        brow = QHBoxLayout()
         self.capture_button = QPushButton("Capture")
         self.capture_button.setObjectName("primaryButton")
         self.capture_button.setToolTip("Take the board image and the flange pose of the selected request")
@@ -197,7 +199,8 @@ class HandEyePage(QWidget):
         self.import_button.setToolTip("Read a pose file (image,x,y,z,a,b,c[,d], in the pose format above) and the images it "
                                       "names, which must be in the same folder")
         self.import_button.clicked.connect(self._import_dialog)
-        brow.addWidget(self.capture_button, 2)
+        rl.addWidget(self.capture_button)
+        brow = QHBoxLayout()
         brow.addWidget(self.remove_button, 1)
         brow.addWidget(self.import_button, 1)
         rl.addLayout(brow)
@@ -243,13 +246,16 @@ class HandEyePage(QWidget):
         res_title.setObjectName("panelTitle")
         rr.addWidget(res_title)
         self.results_table = QTableWidget(0, 6)
-        self.results_table.setHorizontalHeaderLabels(["Method", "px", "mm", "deg", "score", "vs truth"])
+        self.results_table.setHorizontalHeaderLabels(["Method", "px", "mm", "deg", "score", "vs sim truth"])
         self.results_table.verticalHeader().setVisible(False)
         self.results_table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         rh = self.results_table.horizontalHeader()
         rh.setSectionResizeMode(0, QHeaderView.ResizeMode.Stretch)
         for c in range(1, 6):
             rh.setSectionResizeMode(c, QHeaderView.ResizeMode.ResizeToContents)
+        tf = QFont(self.results_table.font())
+        tf.setPointSizeF(max(7.0, tf.pointSizeF() * 0.9))
+        self.results_table.setFont(tf)
         self.results_table.setToolTip("Residuals with the poses as reported: reprojection (px), board corners placed "
                                       "through each view (mm), board rotation (deg); score ~1 = explained by the noise.")
         rr.addWidget(self.results_table, 1)
@@ -266,14 +272,14 @@ class HandEyePage(QWidget):
         self.status_label.setObjectName("statusLine")
         rr.addWidget(self.status_label)
         split.addWidget(right)
-        left.setMinimumWidth(260)
-        left.setMaximumWidth(340)
-        right.setMinimumWidth(280)
-        right.setMaximumWidth(380)
+        left.setMinimumWidth(300)
+        left.setMaximumWidth(400)
+        right.setMinimumWidth(340)
+        right.setMaximumWidth(440)
         split.setStretchFactor(0, 0)
         split.setStretchFactor(1, 1)
         split.setStretchFactor(2, 0)
-        split.setSizes([300, 900, 340])
+        split.setSizes([360, 860, 400])
         self._fill_requests()
         self._on_pose_source()
         self._on_format(self.format_combo.currentText())
@@ -438,6 +444,12 @@ class HandEyePage(QWidget):
         item = self.pose_source.model().item(0)
         if item is not None:
             item.setEnabled(sim)
+        if sim:
+            self.setup_combo.setCurrentText("eye-in-hand")
+        self.setup_combo.setEnabled(not sim)
+        self.setup_combo.setToolTip("The simulated cell carries the sensor on the flange (eye-in-hand)." if sim else
+                                    "eye-in-hand: sensor on the flange, board fixed in the cell.\n"
+                                    "eye-to-hand: camera fixed in the cell, board held by the robot.")
         self._resolve_camera()
         self._refresh()
 
@@ -459,9 +471,29 @@ class HandEyePage(QWidget):
         cap = next((c for c in self.captures if c.request == k), None)
         if cap is not None:
             self._show_capture(cap)
-        elif not self.is_sim and self._latest_frame is not None:
+        elif self.is_sim:
+            self._preview(k)
+        elif self._latest_frame is not None:
             self.image_view.set_image(self._latest_frame.image)
             self.image_view.set_overlays([])
+
+    def _preview(self, k: int) -> None:
+        """Sim: show what the camera sees at request k (the virtual robot 'jogged' there)."""
+        if self.scene is None or (self._preview_task is not None and self._preview_task.running):
+            self._preview_pending = k
+            return
+        self._preview_pending = None
+
+        def done(img, k=k) -> None:
+            self._preview_task = None
+            if self.selected_request() == k and not any(c.request == k for c in self.captures):
+                self.image_view.set_image(img)
+                self.image_view.set_overlays([Text(10, 10, f"pose {k + 1}: live view (not captured)", "#ffcc00", 12)])
+            if self._preview_pending is not None:
+                self._preview(self._preview_pending)
+
+        self._preview_task = run_task(self, self.scene.preview, k, on_done=done,
+                                      on_error=lambda e, tb: setattr(self, "_preview_task", None))
 
     def _on_tab(self, index: int) -> None:
         if index == 1 and self.result is not None:
@@ -666,6 +698,7 @@ class HandEyePage(QWidget):
         truth = self._truth_X()
         cands = res.candidates
         self.results_table.setRowCount(len(cands))
+        self.results_table.setColumnHidden(5, truth is None)
         for r, c in enumerate(cands):
             chosen = c.ok and c.method == res.method
             vals = [c.method + ("  ✓ chosen" if chosen else "")]
@@ -878,8 +911,9 @@ class HandEyePage(QWidget):
         return p
 
     def closeEvent(self, event) -> None:  # noqa: N802
-        if self._task is not None:
-            self._task.stop(3000)
+        for t in (self._task, self._preview_task):
+            if t is not None:
+                t.stop(3000)
         if self._scene3d is not None:
             self._scene3d.close()
         super().closeEvent(event)

@@ -29,7 +29,7 @@ from widgets.figures_panel import FiguresPanel
 from widgets.image_view import ImageView, Points, Polyline, Text
 from widgets.scene3d import Scene3D
 
-MAX_SCAN_POINTS = 400_000
+MAX_SCAN_POINTS = 200_000
 SCENE_UPDATE_MS = 200
 
 
@@ -276,7 +276,6 @@ class LiveMode(QWidget):
         f.set_figure("Frame", int(frame.index), "", "Live")
         f.set_figure("Time", float(frame.t_s), "s", "Live", precision=2)
         f.set_figure("Encoder", enc, "mm", "Position", precision=2)
-        f.set_figure("Scan points", self.scan.count, "", "Position")
         w, h = frame.size
         f.set_figure("Image", f"{w}x{h}", "px", "Live")
         for k, v in numeric_figures(meta).items():
@@ -329,6 +328,7 @@ class LiveMode(QWidget):
         self._set_plane(bounds)
         self.scene.plotter.add_text(f"scan: {self.scan.kind} ({len(pts)} points)", position="upper_left",
                                     font_size=9, color="#c9d2da", name="caption")
+        self.figures.set_figure("Scan points", len(pts), "", "Position")
         if self.autofit_box.isChecked():
             if self._fit_bounds is None or np.abs(bounds - self._fit_bounds).max() > 25.0:
                 self._fit_bounds = bounds

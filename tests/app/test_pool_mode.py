@@ -1,0 +1,102 @@
+"""Inspect mode "pool" under Xvfb: simulated stereo pairs arrive on ``frame_arrived``, are
+reconstructed in a worker, and the page shows the pair with inliers / rejected mismatches, the
+surface with the pool centre, the figures against the simulator's truth and their history; a
+pair without texture clears the surface and says why; no thread outlives the test."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import app.workers as workers
+from app.context import AppContext
+from app.registry import inspect_modes
+
+pytestmark = pytest.mark.gl
+
+
+@pytest.fixture(scope="module")
+def frames():
+    from core.sim.weld_pool import WeldPoolScene
+
+    sc = WeldPoolScene(seed=3, supersample=1)
+    flat = WeldPoolScene(seed=3, supersample=1, texture=False)
+    return sc.render(0), sc.render(40), flat.render(0)
+
+
+@pytest.fixture
+def page(qtbot, tmp_path, monkeypatch):
+    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
+    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
+    ctx = AppContext()
+    mode = {m.key: m for m in inspect_modes()}["pool"]
+    w = mode.factory(ctx)
+    qtbot.addWidget(w)
+    w.resize(1500, 780)
+    w.show()
+    qtbot.waitExposed(w)
+    yield ctx, w
+    w.shutdown()
+    assert workers.stop_all_tasks()
+    assert workers.live_tasks() == 0
+    w.scene.close()
+
+
+def test_mode_is_registered():
+    m = {m.key: m for m in inspect_modes()}
+    assert "pool" in m and m["pool"].order == 40 and m["pool"].title == "Weld pool"
+
+
+def test_pairs_are_reconstructed_and_shown(qtbot, page, frames):
+    ctx, w = page
+    f0, f1, _ = frames
+    ctx.frame_arrived.emit(f0)
+    qtbot.waitUntil(lambda: bool(w.processed >= 1 or w.last_error), timeout=60000)
+    assert not w.last_error, w.last_error
+    res = w.result
+    truth = f0.meta["truth"]
+    # figures against the simulator's truth
+    assert abs(res.depth_mm - truth["depth_mm"]) < 0.1
+    assert abs(res.width_mm - truth["width_mm"]) < 0.1 * truth["width_mm"]
+    assert abs(res.length_mm - truth["length_mm"]) < 0.1 * truth["length_mm"]
+    assert w.figures.value_text("Depth", "Pool") not in (None, "\u2014")
+    assert float(w.figures.value_text("Inliers", "Matching")) == res.inliers
+    # overlays: inlier lines (green), rejected (red) and the pool edge are all drawn
+    colours = {getattr(o, "color", None) for o in w.image_view.overlays()}
+    assert {"#a033e07a", "#ff3b3b", "#ffd23f"} <= colours
+    assert w.image_view.image_size() == (2 * f0.image.shape[1], f0.image.shape[0])
+    # 3-D: measured surface, points and the pool centre
+    assert {"surface", "points", "centre"} <= set(w.scene.names())
+    assert np.allclose(res.surface.centre_mm[:2], truth["centre_mm"][:2], atol=1.0)
+    # history over the weld
+    ctx.frame_arrived.emit(f1)
+    qtbot.waitUntil(lambda: bool(w.processed >= 2 or w.last_error), timeout=60000)
+    assert len(w.history) == 2 and w.history[1][0] > w.history[0][0]
+    x, _ = w.depth_curve.getData()
+    assert len(x) == 2
+    w.scene.render_now()
+    qtbot.wait(100)
+    w.grab().save("/tmp/pool_mode.png")
+
+
+def test_pair_without_texture_clears_the_surface(qtbot, page, frames):
+    ctx, w = page
+    f0, _, flat = frames
+    ctx.frame_arrived.emit(f0)
+    qtbot.waitUntil(lambda: bool(w.processed >= 1 or w.last_error), timeout=60000)
+    assert "surface" in w.scene.names()
+    ctx.frame_arrived.emit(flat)
+    qtbot.waitUntil(lambda: bool(w.last_error), timeout=60000)
+    assert "No surface was reconstructed" in w.last_error
+    assert "No surface was reconstructed" in w.status.text()
+    assert "surface" not in w.scene.names() and "centre" not in w.scene.names()
+    assert w.figures.value_text("Depth", "Pool") == "\u2014"
+
+
+def test_without_calibration_non_sim_frames_are_refused(qtbot, page, frames):
+    ctx, w = page
+    f0, _, _ = frames
+    from core.frame import Frame
+
+    ctx.frame_arrived.emit(Frame(0, 0.0, f0.image, f0.right, {"source": "camera"}))
+    qtbot.waitUntil(lambda: bool(w.last_error), timeout=30000)
+    assert "No preset stereo calibration is set" in w.last_error
