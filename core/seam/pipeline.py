@@ -54,6 +54,8 @@ class SeamConfig:
     search_half_height_px: int = 48       #: band extent above/below the detected windows (set-up)
     track_margin_px: tuple[int, int] = (40, 24)  #: adaptive search around the last ROI2
     gap_px_range: tuple[float, float] = (2.0, 26.0)
+    arc_edge: str = "upper"               #: "upper" boundary or all "perimeter" pixels (paper)
+    refine_seam: bool = True              #: sub-pixel seam column; False = curvature maximum (paper)
     filter: FilterParams = field(default_factory=FilterParams)
 
     def to_dict(self) -> dict:
@@ -218,7 +220,7 @@ class SeamPipeline:
         t0 = lap("denoise", t0)
 
         # --- arc centreline
-        arc = arc_centreline(work, arc_roi, c.otsu_r, keep_mask=keep_stages)
+        arc = arc_centreline(work, arc_roi, c.otsu_r, edge=c.arc_edge, keep_mask=keep_stages)
         t0 = lap("arc", t0)
         if stages is not None:
             stages.update(arc=arc, arc_roi=arc_roi, band=band, search=search, noise_estimate=noise)
@@ -249,6 +251,8 @@ class SeamPipeline:
         if not sp.ok:
             return hold(f"seam point: {sp.reason}", noise.kind, arc, roi, sp)
         q_seam = (sp.quality, sp.reason)
+        if not c.refine_seam:  # the paper's seam point: the curvature maximum itself
+            sp.u_px, sp.v_px = sp.tip_u_px, sp.tip_v_px
 
         # --- deviation, confidence, filter
         dpx = float(sp.u_px - arc.u_p_px)

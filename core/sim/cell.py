@@ -1,8 +1,11 @@
 """The default simulated cell: a profile sensor scanning a weld bead on a plate.
 
 Scene "cell" (the embedded default, the demo and a test bed): the torch-mounted profile sensor
-(core.sim.profile_sensor) travels along +y over a bead on a plate at ``speed_mm_s``; every frame
-is the camera image of the laser line (1280x1024, 8 bit, shot + read noise) with ground truth.
+(core.sim.profile_sensor) travels along +y over a bead on a plate at ``speed_mm_s`` (6 mm/s) and
+``fps`` (50 frames/s), i.e. a profile every 0.12 mm, fine enough for the 0.8 mm roughness cut-off;
+every frame is the camera image of the laser line (1280x1024, 8 bit, shot + read noise) with
+ground truth. Frame timestamps are scene time: a realtime source delivers frames as fast as they
+render up to that rate, so the demo may run slower than real time but its data stay consistent.
 
 Frame.meta: ``encoder_mm`` (travel), ``T_work_sensor`` (4x4, mm), ``truth``:
 ``stripe_v_px`` (per column, NaN where the line is not visible) and ``profile_work_mm``
@@ -25,7 +28,7 @@ class LaserScanScene:
     """A profile sensor moving along a workpiece. Finite: ``n_frames`` covers the travel."""
 
     def __init__(self, work: HeightGrid, rig: ProfileSensorRig | None = None, name: str = "cell",
-                 speed_mm_s: float = 10.0, fps: float = 25.0, travel_mm: float = 200.0, start_mm: float = 0.0,
+                 speed_mm_s: float = 6.0, fps: float = 50.0, travel_mm: float = 200.0, start_mm: float = 0.0,
                  read_noise_dn: float = 2.0, gain: float = 1.0, seed: int = 0, laser_on: bool = True) -> None:
         self.work = work
         self.rig = rig or ProfileSensorRig()

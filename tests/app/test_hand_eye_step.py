@@ -70,8 +70,9 @@ def test_full_session_on_the_simulated_cell(qtbot, page, env):
     qtbot.waitUntil(lambda: page.result is not None and not page._busy(), timeout=30000)
     res = page.result
     assert page.results_table.rowCount() == 6
-    chosen = [page.results_table.item(r, 0).text() for r in range(6) if "chosen" in page.results_table.item(r, 0).text()]
+    chosen = [page.results_table.item(r, 0).text() for r in range(6) if "✓" in page.results_table.item(r, 0).text()]
     assert len(chosen) == 1 and chosen[0].startswith("refined")
+    assert "vs simulator truth" in page.result_label.text()
     rot, trans = transform_error(res.T_flange_cam, page.scene.robot.T_flange_cam)
     assert rot <= 0.05 and trans <= 0.2
     page.tabs.setCurrentIndex(1)

@@ -245,13 +245,13 @@ class HandEyePage(QWidget):
         res_title = QLabel("Methods")
         res_title.setObjectName("panelTitle")
         rr.addWidget(res_title)
-        self.results_table = QTableWidget(0, 6)
-        self.results_table.setHorizontalHeaderLabels(["Method", "px", "mm", "deg", "score", "vs sim truth"])
+        self.results_table = QTableWidget(0, 5)
+        self.results_table.setHorizontalHeaderLabels(["Method", "px", "mm", "deg", "score"])
         self.results_table.verticalHeader().setVisible(False)
         self.results_table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         rh = self.results_table.horizontalHeader()
         rh.setSectionResizeMode(0, QHeaderView.ResizeMode.Stretch)
-        for c in range(1, 6):
+        for c in range(1, 5):
             rh.setSectionResizeMode(c, QHeaderView.ResizeMode.ResizeToContents)
         tf = QFont(self.results_table.font())
         tf.setPointSizeF(max(7.0, tf.pointSizeF() * 0.9))
@@ -698,30 +698,35 @@ class HandEyePage(QWidget):
         truth = self._truth_X()
         cands = res.candidates
         self.results_table.setRowCount(len(cands))
-        self.results_table.setColumnHidden(5, truth is None)
+        self.truth_errors: dict[str, tuple[float, float]] = {}
         for r, c in enumerate(cands):
             chosen = c.ok and c.method == res.method
-            vals = [c.method + ("  ✓ chosen" if chosen else "")]
+            label = c.method.replace("refined (from ", "refined (")
+            vals = [label + ("  ✓" if chosen else "")]
+            tip = c.note
             if c.ok:
                 q = c.residuals
                 vals += [f"{q.rms_px:.2f}", f"{q.rms_mm:.3f}", f"{q.rms_deg:.3f}", f"{q.score:.3f}"]
+                tip = (f"{c.method}: reprojection {q.rms_px:.2f} px RMS (max {q.max_px:.1f}), board through the views "
+                       f"{q.rms_mm:.3f} mm / {q.rms_deg:.3f} deg RMS, implied robot pose noise {q.pose_rms_mm:.3f} mm / "
+                       f"{q.pose_rms_deg:.4f} deg, score {q.score:.3f}")
                 if truth is not None:
                     e = transform_error(c.T_X, truth)
-                    vals.append(f"{e[0]:.3f}° {e[1]:.2f} mm")
-                else:
-                    vals.append("—")
+                    self.truth_errors[c.method] = e
+                    tip += f"\nvs simulator truth: {e[0]:.4f} deg, {e[1]:.3f} mm"
             else:
-                vals += ["—"] * 5
+                vals += ["—"] * 4
             for col, v in enumerate(vals):
                 it = QTableWidgetItem(v)
+                it.setToolTip(tip)
                 if not c.ok:
                     it.setForeground(QColor("#ff6b5e"))
-                    it.setToolTip(c.note)
                 if chosen:
                     f = it.font()
                     f.setBold(True)
                     it.setFont(f)
                     it.setBackground(QColor("#1f4d2e"))
+                    it.setForeground(QColor("#ffffff"))
                 self.results_table.setItem(r, col, it)
         X = res.T_X
         name = "T_flange_cam" if res.setup == "eye-in-hand" else "T_base_cam"
@@ -729,6 +734,9 @@ class HandEyePage(QWidget):
         text = (f"<b>{res.method}</b> from {res.n_poses} poses: {name} t = ({X[0, 3]:.2f}, {X[1, 3]:.2f}, {X[2, 3]:.2f}) mm, "
                 f"rotation {angle:.2f}°. Residuals {res.residuals.rms_px:.2f} px, {res.residuals.rms_mm:.3f} mm, "
                 f"{res.residuals.rms_deg:.3f}° (score {res.residuals.score:.2f}).")
+        if res.method in self.truth_errors:
+            e = self.truth_errors[res.method]
+            text += f" <i>vs simulator truth: {e[0]:.3f}°, {e[1]:.3f} mm.</i>"
         if not res.acceptable:
             text += " <span style='color:#ff6b5e'><b>Not trustworthy</b>: residuals far above the noise. " + \
                     " ".join(n for n in res.notes if "pose format" in n) + "</span>"

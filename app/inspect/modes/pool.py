@@ -42,6 +42,8 @@ REJECTED_COLOUR = "#ff3b3b"
 GUIDED_COLOUR = "#35d0ff"
 EDGE_COLOUR = "#ffd23f"
 HISTORY = 4000
+#: vertical exaggeration of the 3-D view (a 1.5 mm deep pool over 15 mm looks flat at 1:1)
+Z_EXAGGERATION = 3.0
 
 
 class _Engine:
@@ -133,8 +135,8 @@ class PoolMode(QWidget):
         body.setSizes([620, 520, 320])
         root.addWidget(body, 1)
         self._init_figures()
-        self.scene.plotter.add_text("pool surface, world frame (mm)", position="upper_left", font_size=9,
-                                    color="#c9d2da", name="caption")
+        self.scene.plotter.add_text(f"pool surface, world frame (mm), height x{Z_EXAGGERATION:g}",
+                                    position="upper_left", font_size=9, color="#c9d2da", name="caption")
         context.frame_arrived.connect(self.on_frame)
 
     # ---------------------------------------------------------------- layout
@@ -337,8 +339,8 @@ class PoolMode(QWidget):
             out.append(Points(rej_r + [W, 0], color=REJECTED_COLOUR, size=5))
         if len(res.pool_contour_left):
             out.append(Polyline(np.asarray(res.pool_contour_left, float), color=EDGE_COLOUR, width=1.5, closed=True))
-        out.append(Text(8, 8, f"green: {res.inliers} inlier matches   red: {int((~inl).sum())} rejected mismatches   "
-                              f"cyan: {int(g.sum())} guided points   yellow: pool edge", "#ffffff", 10))
+        out.append(Text(8, 8, f"green: {res.inliers} inliers   red: {int((~inl).sum())} rejected   "
+                              f"cyan: {int(g.sum())} guided   yellow: pool edge", "#ffffff", 10))
         return out
 
     def _show_surface(self, res: Any) -> None:
@@ -347,30 +349,36 @@ class PoolMode(QWidget):
         ok = np.isfinite(S.z_mm)
         comp_v = S.completed[ok]
         depth = S.plate_z_mm - verts[:, 2]
+        k = np.array([1.0, 1.0, Z_EXAGGERATION])
+        shown = verts * k
         if len(faces):
             fc = comp_v[faces].any(axis=1)
             clim = (float(np.nanmin(depth)), float(max(np.nanmax(depth), np.nanmin(depth) + 1e-3)))
-            for name, sel, opacity in (("surface", ~fc, 1.0), ("completed", fc, 0.45)):
+            for name, sel, opacity in (("surface", ~fc, 1.0), ("completed", fc, 0.7)):
                 if not sel.any():
                     self.scene.remove(name)
                     continue
-                mesh = pv.PolyData(verts, np.hstack([np.full((int(sel.sum()), 1), 3), faces[sel]]).ravel())
+                mesh = pv.PolyData(shown, np.hstack([np.full((int(sel.sum()), 1), 3), faces[sel]]).ravel())
                 mesh.point_data["depth (mm)"] = depth
                 self.scene.set_mesh(name, mesh, scalars="depth (mm)", cmap="turbo", clim=clim, opacity=opacity,
                                     smooth_shading=True, show_scalar_bar=(name == "surface"),
                                     scalar_bar_args={"title": "depth below plate (mm)", "color": "#c9d2da"})
+        else:
+            self.scene.remove("surface")
+            self.scene.remove("completed")
         if self.points_box.isChecked() and len(res.xyz_mm):
-            self.scene.set_points("points", res.xyz_mm + [0, 0, 0.01], color="#f0f0f0", point_size=2)
+            self.scene.set_points("points", res.xyz_mm * k + [0, 0, 0.02], color="#f0f0f0", point_size=2)
         else:
             self.scene.remove("points")
-        c = S.centre_mm
-        self.scene.set_mesh("centre", pv.Sphere(radius=0.22, center=tuple(c)), color="#ff2d2d")
+        c = S.centre_mm * k
+        self.scene.set_mesh("centre", pv.Sphere(radius=0.3, center=tuple(c)), color="#ff2d2d")
         if not self._view_set:
-            lo = np.nanmin(verts, axis=0)
-            hi = np.nanmax(verts, axis=0)
+            lo = np.nanmin(shown, axis=0)
+            hi = np.nanmax(shown, axis=0)
             mid = (lo + hi) / 2
-            span = float(max(np.max(hi - lo), 5.0))
-            self.scene.set_view((mid[0] + 0.2 * span, mid[1] + 1.1 * span, mid[2] + 0.9 * span), tuple(mid), (0, 0, 1))
+            span = float(max(np.max(hi[:2] - lo[:2]), 5.0))
+            # from the cameras' side (+y, up), slightly along the weld
+            self.scene.set_view((mid[0] + 0.35 * span, mid[1] + 0.95 * span, mid[2] + 0.75 * span), tuple(mid), (0, 0, 1))
             self._view_set = True
 
     def _update_history(self) -> None:
