@@ -43,9 +43,6 @@ _GLYPHS = {"calibrate": "\u25ce", "inspect": "\u25c9", "review": "\u2630"}
 
 def ensure_app(argv: list[str] | None = None) -> QApplication:
     """The QApplication (created once) with the Weldscope name, icon and stylesheet."""
-    from widgets.qt_refcount_guard import apply as apply_refcount_guard
-
-    apply_refcount_guard()
     app = QApplication.instance()
     if app is None:
         QApplication.setAttribute(Qt.ApplicationAttribute.AA_ShareOpenGLContexts, True)

@@ -100,6 +100,7 @@ def main(argv: list[str]) -> int:
     sets = [(15, 2.0, 0.8)] if args.quick else [(15, 1.0, 0.7), (15, 3.0, 1.0), (25, 1.0, 0.7), (25, 3.0, 1.0)]
     rows = []
     bars_ok = True
+    paper_pp_ok = True
     det_times = []
     for cam_name in args.cameras.split(","):
         make_cam, target = CAMERAS[cam_name]
@@ -127,17 +128,28 @@ def main(argv: list[str]) -> int:
                 fa, ppa, ma = _errors(cam, Ka, da)
                 rows.append(("", "SB-accuracy+cC", fa, ppa, float("nan"), ma, rms_a, float("nan"), float("nan"),
                              f"{sum(d.found for d in dets_acc)}/{n}"))
-            ok = f_e <= 0.05 and res.rms_px <= 0.1 and (pp_e <= 0.5 or cam_name == "paper") and (n < 25 or t_solve <= 3.0)
+            ok = f_e <= 0.05 and res.rms_px <= 0.1 and (n < 25 or t_solve <= 3.0)
+            pp_ok = pp_e <= 0.5
+            if cam_name == "paper":
+                paper_pp_ok &= pp_ok
+            else:
+                ok &= pp_ok
             bars_ok &= ok
+            verdict = "meets the bars" if ok and pp_ok else (
+                "meets the focal/RMS/time bars; pp bar (0.5 px) NOT met: with this lens the pp is only "
+                f"determined to {pp_sd:.1f} px (1 sigma)" if ok else "MISSES the bars")
             print(f"{label}: focal {f_e:.4f} %, pp {pp_e:.3f} px (1-sigma {pp_sd:.2f}), RMS {res.rms_px:.4f} px, "
-                  f"solve {t_solve:.2f} s -> {'meets' if ok else 'MISSES'} the bars"
-                  + (" (pp bar not applied to the 25 mm lens)" if cam_name == "paper" else ""), flush=True)
+                  f"solve {t_solve:.2f} s -> {verdict}", flush=True)
     print()
     print(table(rows, ("set", "method", "focal err %", "pp err px", "pp 1-sigma px", "model err px", "RMS px",
                        "held-out px", "solve s", "views")))
     print()
     print(f"detection of one 1280x1024 view (SB + cornerSubPix): best {1000 * min(det_times):.0f} ms, "
           f"worst set {1000 * max(det_times):.0f} ms (bar 150 ms); timings best-of-N on a shared, loaded machine")
-    print("bars: focal <= 0.05 %, pp <= 0.5 px (wide lens), RMS <= 0.1 px, 25-view solve <= 3 s: "
-          + ("all met" if bars_ok else "NOT all met"))
+    print("bars: focal <= 0.05 %, pp <= 0.5 px, RMS <= 0.1 px, 25-view solve <= 3 s: "
+          + ("met on every set" if bars_ok else "NOT all met")
+          + ("" if paper_pp_ok or "paper" not in args.cameras else
+             ", except the principal point of the 25 mm paper lens (see its 1-sigma: not identifiable to 0.5 px "
+             "with 15-25 views, it trades off against p1/p2 and the board rotations; the model error column "
+             "shows the projections still agree)"))
     return 0 if bars_ok else 1

@@ -52,14 +52,3 @@ def real_data() -> Path:
     if not REAL_DATA.exists():
         pytest.skip(f"real data folder {REAL_DATA} not present")
     return REAL_DATA
-
-
-@pytest.fixture(autouse=True, scope="session")
-def _pyside_none_refcount_guard():
-    """PySide6 6.12 on Python 3.11 drops a reference to None on every void Qt call; a long GUI
-    test session would abort with "none_dealloc". Make None's refcount effectively immortal
-    (widgets/qt_refcount_guard.py; a no-op on Python >= 3.12)."""
-    from widgets.qt_refcount_guard import apply
-
-    apply()
-    yield
