@@ -23,7 +23,7 @@ from core.link.serial_link import SerialLink
 from core.seam.model_file import load_model
 from core.seam.pipeline import SeamPipeline
 from core.seam.session import TrackingSession
-from core.sim.controller import PtyPair, VirtualController, wait_for
+from core.sim.controller import PtyPair, VirtualController, wait_for  # noqa: F401
 from core.sim.ktig import KtigScene
 
 
@@ -48,33 +48,58 @@ class LoopSource:
         pass
 
 
+def _controller_process(port: str, framing: str, done, out) -> None:
+    """The controller runs in its own process, as a real one does on its own machine."""
+    ctl = VirtualController(port, framing=framing).start()
+    done.wait()
+    time.sleep(0.3)  # read what is still in flight
+    c = ctl.stats()
+    ctl.stop()
+    out.put({"frames": c.frames, "crc": c.crc_errors, "lost": c.lost, "repeated": c.repeated, "valid": c.valid})
+
+
+class RemoteController:
+    def __init__(self, port: str, framing: str) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self.done, self.out = ctx.Event(), ctx.Queue()
+        self.proc = ctx.Process(target=_controller_process, args=(port, framing, self.done, self.out), daemon=True)
+        self.proc.start()
+
+    def finish(self) -> dict:
+        self.done.set()
+        r = self.out.get(timeout=20)
+        self.proc.join(5)
+        return r
+
+
 def run_tracking(frames: list[Frame], n: int, rate: float, framing: str) -> tuple[dict, dict]:
     with PtyPair() as (a, b):
-        ctl = VirtualController(b, framing=framing).start()
+        ctl = RemoteController(b, framing)
         link = SerialLink(a, framing=framing)
         link.start()
-        wait_for(lambda: link.connected and ctl.stats().connected, 5)
+        wait_for(lambda: link.connected and link.stats().acks > 0, 10)  # acks: the controller is up
         session = TrackingSession(LoopSource(frames, n, rate), SeamPipeline(load_model()), link, rate_hz=rate)
         s = session.run()
         ls = link.stats(with_latencies=True)
         link.stop()
-        wait_for(lambda: ctl.stats().frames >= ls.sent, 5)
-        c = ctl.stats()
-        ctl.stop()
+        c = ctl.finish()
     lat = np.array(ls.latencies_ms)
     return ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
-             "fps": s.frames_per_s, "pipe_p50": s.pipeline_p50_ms, "pipe_p99": s.pipeline_p99_ms, "sent": ls.sent,
+             "fps": s.frames_per_s, "pipe_p50": s.pipeline_p50_ms, "pipe_p99": s.pipeline_p99_ms,
+             "cpu_p50": s.pipeline_cpu_p50_ms, "cpu_p99": s.pipeline_cpu_p99_ms, "sent": ls.sent,
              "valid": s.valid, "held": s.held},
-            {"frames": c.frames, "crc": c.crc_errors, "lost": c.lost, "repeated": c.repeated})
+            {**c, "sent": ls.sent})
 
 
 def run_link_only(n: int, rate: float, framing: str) -> dict:
     with PtyPair() as (a, b):
-        ctl = VirtualController(b, framing=framing).start()
+        ctl = RemoteController(b, framing)
         link = SerialLink(a, framing=framing)
         link.start()
+        wait_for(lambda: link.connected and link.stats().acks > 0, 10)
         link.set_active(True)
-        wait_for(lambda: link.connected and ctl.stats().connected, 5)
         period = 1.0 / rate
         t_next = time.perf_counter()
         for i in range(n):
@@ -86,7 +111,7 @@ def run_link_only(n: int, rate: float, framing: str) -> dict:
         time.sleep(0.05)
         ls = link.stats(with_latencies=True)
         link.stop()
-        ctl.stop()
+        ctl.finish()
     lat = np.array(ls.latencies_ms)
     return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
 
@@ -103,12 +128,17 @@ def main(argv: list[str]) -> int:
     for framing in ("binary", "ascii"):
         r, c = run_tracking(frames, a.frames, a.rate, framing)
         base = run_link_only(a.frames, a.rate, framing)
-        ok &= r["p99"] <= 20.0 and c["crc"] == 0 and c["lost"] == 0 and c["repeated"] == 0
+        ok &= (r["p99"] <= 20.0 and c["crc"] == 0 and c["lost"] == 0 and c["repeated"] == 0
+               and c["frames"] == c["sent"])
         rows.append((f"{framing}: tracking, frame -> serial", r["p50"], r["p99"], r["max"],
-                     f"{r['fps']:.1f}", f"crc {c['crc']} lost {c['lost']} rep {c['repeated']}"))
-        rows.append((f"{framing}: pipeline alone", r["pipe_p50"], r["pipe_p99"], float("nan"), "", ""))
+                     f"{r['fps']:.1f}", f"got {c['frames']}/{c['sent']} crc {c['crc']} lost {c['lost']} rep {c['repeated']}"))
+        rows.append((f"{framing}: pipeline wall time", r["pipe_p50"], r["pipe_p99"], float("nan"), "", ""))
+        rows.append((f"{framing}: pipeline CPU time", r["cpu_p50"], r["cpu_p99"], float("nan"), "", ""))
         rows.append((f"{framing}: baseline, link alone", base["p50"], base["p99"], base["max"], f"{a.rate:.0f}", ""))
-    print(f"{a.frames} frames at {a.rate:.0f} frames/s, 1280 x 1024, real pty (socat) to the simulated controller")
+    import os
+
+    print(f"{a.frames} frames at {a.rate:.0f} frames/s, 1280 x 1024, real pty (socat) to the simulated controller "
+          f"(own process); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(table(rows, ("", "p50 ms", "p99 ms", "max ms", "frames/s", "controller")))
     print(f"bar p99 <= 20 ms at 100 frames/s, no CRC error, no lost or repeated sequence number: {'PASS' if ok else 'FAIL'}"
           " (paper 003 processed every third frame offline; it reports no latency)")

@@ -83,8 +83,9 @@ class SeamResult:
     roi2: Rect | None
     noise: str
     reason: str                            #: why the frame is held ("" when valid)
-    elapsed_ms: float
+    elapsed_ms: float                      #: wall time of this frame in the pipeline
     timings_ms: dict[str, float] = field(default_factory=dict)
+    cpu_ms: float | None = None            #: CPU time of the pipeline thread for this frame
     stages: dict[str, Any] | None = None   #: stage data for display (keep_stages=True)
 
     def to_dict(self) -> dict:
@@ -161,6 +162,7 @@ class SeamPipeline:
                 keep_stages: bool = False) -> SeamResult:
         """Process one frame (a Frame, or an image with its capture time)."""
         t_start = time.perf_counter()
+        cpu_start = time.thread_time()
         if isinstance(frame, Frame):
             image, t_s, index = frame.image, frame.t_s, frame.index
         else:
@@ -187,7 +189,8 @@ class SeamPipeline:
                               _f(arc.u_p_px) if arc and arc.ok else None,
                               _f(sp.u_px) if sp and sp.ok else None, _f(sp.v_px) if sp and sp.ok else None,
                               _f(sp.tip_u_px) if sp and sp.ok else None, roi.roi if roi and roi.ok else None,
-                              noise, reason, (time.perf_counter() - t_start) * 1e3, tm, stages)
+                              noise, reason, (time.perf_counter() - t_start) * 1e3, tm, stages,
+                              (time.thread_time() - cpu_start) * 1e3)
 
         t0 = time.perf_counter()
         if self.arc_roi is None or self.search_roi is None:
@@ -270,7 +273,7 @@ class SeamPipeline:
             return hold(out.reason, noise.kind, arc, roi, sp, conf if out.accepted else 0.0, raw, dpx)
         return SeamResult(index, t_s, True, float(out.value_mm), raw, dpx, conf, float(arc.u_p_px), float(sp.u_px),
                           float(sp.v_px), float(sp.tip_u_px), roi.roi, noise.kind, "",
-                          (time.perf_counter() - t_start) * 1e3, tm, stages)
+                          (time.perf_counter() - t_start) * 1e3, tm, stages, (time.thread_time() - cpu_start) * 1e3)
 
 
 def _intersect(a: Rect, b: Rect) -> Rect:

@@ -101,6 +101,8 @@ class SessionSummary:
     recorded_frames_dropped: int | None = None
     hold_reasons: dict | None = None
     setup_ms: float | None = None           #: one-time ROI set-up before the first frame
+    pipeline_cpu_p50_ms: float | None = None  #: CPU time per frame (independent of other load)
+    pipeline_cpu_p99_ms: float | None = None
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -133,6 +135,7 @@ class TrackingSession:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._times: list[float] = []
+        self._cpu: list[float] = []
         self._errors: list[float] = []
         self._reasons: dict[str, int] = {}
         self.processed = self.valid = self.held = 0
@@ -240,6 +243,8 @@ class TrackingSession:
     def _account(self, res: SeamResult, frame: Frame) -> None:
         self.processed += 1
         self._times.append(res.elapsed_ms)
+        if res.cpu_ms is not None:
+            self._cpu.append(res.cpu_ms)
         if res.valid:
             self.valid += 1
             truth = (frame.meta or {}).get("truth") or {}
@@ -269,4 +274,6 @@ class TrackingSession:
             recorded_frames=self.rec.frames_written if self.rec else None,
             recorded_frames_dropped=self.rec.frames_dropped if self.rec else None,
             hold_reasons=dict(self._reasons), setup_ms=self.setup_ms,
+            pipeline_cpu_p50_ms=float(np.percentile(self._cpu, 50)) if self._cpu else None,
+            pipeline_cpu_p99_ms=float(np.percentile(self._cpu, 99)) if self._cpu else None,
         )

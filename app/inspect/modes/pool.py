@@ -380,6 +380,7 @@ class PoolMode(QWidget):
             # from the cameras' side (+y, up), slightly along the weld
             self.scene.set_view((mid[0] + 0.35 * span, mid[1] + 0.95 * span, mid[2] + 0.75 * span), tuple(mid), (0, 0, 1))
             self.scene.reset_camera()          # fit everything, keeping that direction
+            self.scene.plotter.camera.zoom(1.6)
             self._view_set = True
 
     def _update_history(self) -> None:
