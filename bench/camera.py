@@ -109,7 +109,7 @@ def main(argv: list[str]) -> int:
         for si, (n, sigma, blur) in enumerate(sets):
             imgs = make_set(cam, spec, n, sigma, blur, seed=100 + si)
             dets = [detect_target(im, spec, name=f"v{k:02d}") for k, im in enumerate(imgs)]
-            det_times.append(best_time(lambda: detect_target(imgs[0], spec), repeat=5))
+            det_times.append(best_time(lambda: detect_target(imgs[0], spec), repeat=7))
             res = calibrate_intrinsics(dets, model="standard")
             t_solve = best_time(lambda: calibrate_intrinsics(dets, model="standard"), repeat=3)
             f_e, pp_e, m_e = _errors(cam, res.camera.K, res.camera.dist)

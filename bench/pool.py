@@ -140,27 +140,30 @@ def main(argv: list[str]) -> int:
         dims_rows.append((i, f"{res.depth_mm:.3f}/{tr['depth_mm']:.3f}", f"{res.width_mm:.2f}/{tr['width_mm']:.2f}",
                           f"{res.length_mm:.2f}/{tr['length_mm']:.2f}",
                           f"{S.centre_mm[0]:+.2f},{S.centre_mm[1]:+.2f} / {tr['centre_mm'][0]:+.2f},{tr['centre_mm'][1]:+.2f}"))
-        # ---- Table 3 on this pair's putative matches
-        truth = _correct_matches(scene.rig, scene, i, res.uv_left, res.uv_right)
-        uv_l, uv_r = res.uv_left, res.uv_right
-        uv_rw = _to_warped(rec.H, uv_r)
-        n_feat = int(res.keypoints["left"].get("described", 0))
-        row = [i, n_feat, len(uv_l), int(truth.sum())]
-        for model, thr in (("homography", 3.0), ("fundamental", 1.0)):
-            trad = pretested_ransac(uv_l, uv_r, model, thr, pretest=False, max_iterations=20000)
-            imp = improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model, threshold_px=thr, dd_px=rec.dd_px,
-                                  min_len_px=3.0)
-            t_trad = best_time(lambda: pretested_ransac(uv_l, uv_r, model, thr, pretest=False, max_iterations=20000), 3)
-            t_imp = best_time(lambda: improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model, threshold_px=thr,
-                                                      dd_px=rec.dd_px, min_len_px=3.0), 3)
-            mag = opencv_ransac(uv_l, uv_r, "USAC_MAGSAC", model, thr)
-            t_mag = best_time(lambda: opencv_ransac(uv_l, uv_r, "USAC_MAGSAC", model, thr), 3)
-            usd = opencv_ransac(uv_l, uv_r, "USAC_DEFAULT", model, thr)
-            t_usd = best_time(lambda: opencv_ransac(uv_l, uv_r, "USAC_DEFAULT", model, thr), 3)
-            for r, t in ((trad, t_trad), (imp, t_imp), (mag, t_mag), (usd, t_usd)):
-                row += [f"{r.n_inliers}/{100 * r.n_inliers / max(len(uv_l), 1):.1f}%/"
-                        f"{_prec(r.inliers, truth)}", f"{1e3 * t:.1f}"]
-        t3_rows.append(tuple(row))
+        # ---- Table 3 on this pair's putative matches: ratio 0.6 (the pipeline's) and 0.95 (a
+        # paper-like set full of mismatches, to load the estimators)
+        for ratio in (0.6, 0.95):
+            pm = rec.putative_matches(f.image, f.right, ratio)
+            uv_l, uv_r, uv_rw = pm["uv_left"], pm["uv_right"], pm["uv_right_warped"]
+            truth = _correct_matches(scene.rig, scene, i, uv_l, uv_r)
+            row = [i, ratio, pm["features_left"], len(uv_l), f"{int(truth.sum())} ({100 * truth.mean():.0f}%)"]
+            for model, thr in (("homography", 3.0), ("fundamental", 1.0)):
+                runs = {
+                    "trad": lambda: pretested_ransac(uv_l, uv_r, model, thr, pretest=False, max_iterations=20000),
+                    "improved": lambda: improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model, threshold_px=thr,
+                                                        dd_px=rec.dd_px, min_len_px=3.0),
+                    **({"improved t_p=3": lambda: improved_ransac(uv_l, uv_r, uv_l, uv_rw, model=model,
+                                                                  threshold_px=thr, dd_px=rec.dd_px, min_len_px=3.0,
+                                                                  t_p_px=thr)} if model == "homography" else {}),
+                    "MAGSAC": lambda: opencv_ransac(uv_l, uv_r, "USAC_MAGSAC", model, thr),
+                    "USAC": lambda: opencv_ransac(uv_l, uv_r, "USAC_DEFAULT", model, thr),
+                }
+                for name, fn in runs.items():
+                    r = fn()
+                    t = best_time(fn, 3)
+                    row += [f"{r.n_inliers}/{100 * r.n_inliers / max(len(uv_l), 1):.1f}%/{_prec(r.inliers, truth)}/"
+                            f"{_rec(r.inliers, truth)}", f"{1e3 * t:.1f}"]
+            t3_rows.append(tuple(row))
     base.close()
     rec.close()
 
@@ -193,16 +196,27 @@ def main(argv: list[str]) -> int:
     print("\n== pool measures (reconstructed / truth) ==")
     print(table(dims_rows, ("pair", "depth mm", "width mm", "length mm", "centre x,y / truth")))
 
-    print("\n== Table 3 repeated: inliers/rate/precision and time (ms) of each estimator ==")
-    print("   precision = share of accepted pairs that are true matches on the surface (truth from the simulator)")
-    hdr = ["pair", "features", "matches", "true"]
+    print("\n== Table 3 repeated: inliers / rate / precision / recall, and time (ms), of each estimator ==")
+    print("   H = the paper's homography model (Eq. 24-26, 3 px), F = fundamental matrix (1 px); trad = plain RANSAC")
+    print("   (every sample verified, up to 20000), improved = pre-processing (Eq. 20-23) + pre-test (Eq. 24-26);")
+    print("   precision / recall against the true matches on the surface (from the simulator)")
+    hdr = ["pair", "ratio", "features", "matches", "true"]
     for model in ("H", "F"):
-        for name in ("trad", "improved", "MAGSAC", "USAC"):
+        for name in (("trad", "improved", "improved t_p=3", "MAGSAC", "USAC") if model == "H"
+                     else ("trad", "improved", "MAGSAC", "USAC")):
             hdr += [f"{model}:{name}", "ms"]
     print(table(t3_rows, tuple(hdr)))
     print(f"paper: traditional RANSAC {PAPER_TRAD_S[0]}-{PAPER_TRAD_S[1]} s, improved {PAPER_RANSAC_S[0]}-"
           f"{PAPER_RANSAC_S[1]} s, improved inlier rate {PAPER_RATE[0]}-{PAPER_RATE[1]} % of its feature points")
+    print("note: with this rig a point 1 mm off a plane moves ~26 px, so no homography holds the curved pool: the")
+    print("      paper's model keeps only a band of the surface (recall ~45-65 %), and with its t_p = 0.6 px the")
+    print("      pre-test rejects nearly every homography sample; the fundamental matrix keeps the whole pool.")
     return 0
+
+
+def _rec(mask: np.ndarray, truth: np.ndarray) -> str:
+    n = int(truth.sum())
+    return f"{100 * (mask & truth).sum() / n:.0f}%" if n else "-"
 
 
 def _prec(mask: np.ndarray, truth: np.ndarray) -> str:

@@ -22,7 +22,7 @@ import numpy as np
 from bench._util import best_time, table
 from core.laser.plane import LightPlane, fit_light_plane, observe_view
 from core.laser.profile import measure_grooves, nearest_groove, reconstruct_profile
-from core.laser.stripe import StripeParams, centroid_columns, extract_stripe, steger_full_image
+from core.laser.stripe import centroid_columns, extract_stripe, steger_full_image
 
 PAPER_MAX_MM = 0.0688
 BAR_MAX_MM = 0.03

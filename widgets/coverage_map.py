@@ -35,11 +35,11 @@ class CoverageMapWidget(QWidget):
         self.tilt_bins = {"left": False, "right": False, "top": False, "bottom": False}
         self.tilts: list[tuple[float, float]] = []
         self.outline: np.ndarray | None = None
-        self.setMinimumSize(260, 120)
-        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
+        self.setMinimumSize(260, 150)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Fixed)
 
     def sizeHint(self) -> QSize:  # noqa: N802 - Qt API
-        return QSize(360, 160)
+        return QSize(360, 150)
 
     def set_coverage(self, counts: np.ndarray, image_size: tuple[int, int], tilt_bins: dict | None = None,
                      tilts: list[tuple[float, float]] | None = None) -> None:

@@ -30,7 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-offset-mm", type=float, default=2.5)
     p.add_argument("--max-rate-mm-s", type=float, default=10.0)
     p.add_argument("--min-quality", type=int, default=50, help="offsets below this quality (0-100) are held")
-    p.add_argument("--watchdog-ms", type=float, default=100.0)
+    p.add_argument("--watchdog-ms", type=float, default=None,
+                   help="hold when no frame was processed for this long (default: 3 frame periods, at least 100 ms)")
     p.add_argument("--heartbeat-hz", type=float, default=10.0)
     p.add_argument("--record", help="new folder: record frames, results and every sent frame")
     p.add_argument("--realtime", action="store_true", help="simulator/replay at their own frame rate")
@@ -59,8 +60,10 @@ def run(args) -> int:
     cfg = SeamConfig(arc_roi=parse_rect(args.arc_roi, "--arc-roi"), search_roi=parse_rect(args.search_roi, "--search-roi"),
                      mm_per_px=args.mm_per_px, min_confidence=args.min_quality / 100.0)
     pipeline = SeamPipeline(load_model(args.model), cfg)
+    fps = float(args.rate or getattr(source, "nominal_fps", 0) or 30.0)
+    watchdog_s = args.watchdog_ms / 1000.0 if args.watchdog_ms else max(0.1, 3.0 / fps)
     safety = SafetyParams(max_offset_mm=args.max_offset_mm, max_rate_mm_s=args.max_rate_mm_s,
-                          min_quality=args.min_quality, watchdog_s=args.watchdog_ms / 1000.0,
+                          min_quality=args.min_quality, watchdog_s=watchdog_s,
                           heartbeat_hz=args.heartbeat_hz)
     pair = controller = None
     port = args.port

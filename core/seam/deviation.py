@@ -127,7 +127,7 @@ class FilterParams:
     mode: str = "alpha_beta"       #: "alpha_beta" or "none"
     alpha: float = 0.5
     beta: float = 0.1
-    gate_mm: float = 0.12          #: smallest innovation gate
+    gate_mm: float = 0.15          #: smallest innovation gate
     gate_sigma: float = 6.0        #: gate in units of the running innovation spread
     reacquire_frames: int = 3      #: consistent rejected values that restart the track
     confirm_frames: int = 2        #: consistent values before a fresh track is sent
@@ -151,6 +151,7 @@ class DeviationFilter:
 
     def reset(self) -> None:
         self.x: float | None = None
+        self.z_last = 0.0
         self.v = 0.0
         self.t: float | None = None
         self.spread = 0.0
@@ -159,6 +160,7 @@ class DeviationFilter:
 
     def _start(self, t: float, z: float, v: float = 0.0) -> None:
         self.x, self.v, self.t = z, v, t
+        self.z_last = z
         self.spread = 0.0
         self.confirmed = 1
         self.rejected.clear()
@@ -173,7 +175,10 @@ class DeviationFilter:
         xp = self.x + self.v * dt
         r = z_mm - xp
         gate = max(p.gate_mm, p.gate_sigma * self.spread)
-        if abs(r) > gate:
+        # an outlier disagrees with the track's prediction *and* with the last accepted value:
+        # a torch moved by the controller (the deviation changing frame by frame, faster than
+        # the track has learned) still agrees with the previous frame
+        if abs(r) > gate and abs(z_mm - self.z_last) > gate:
             self.rejected.append((t_s, z_mm))
             if len(self.rejected) >= p.reacquire_frames:
                 zs = np.array([z for _, z in self.rejected])
@@ -185,6 +190,7 @@ class DeviationFilter:
                     return FilterOutput(True, True, z_mm, "re-acquired")
             return FilterOutput(False, False, float("nan"), f"outlier ({r:+.3f} mm from the track)")
         self.rejected.clear()
+        self.z_last = z_mm
         self.spread = 0.9 * self.spread + 0.1 * abs(r) if self.confirmed > 1 else abs(r)
         if p.mode == "none":
             self.v = (z_mm - self.x) / dt if self.confirmed >= 1 else 0.0

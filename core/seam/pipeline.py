@@ -20,6 +20,7 @@ whole band when that fails.
 """
 from __future__ import annotations
 
+import resource
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -94,6 +95,12 @@ class SeamResult:
         return d
 
 
+def _thread_cpu_s() -> float:
+    """CPU seconds of the calling thread (getrusage: cheaper here than time.thread_time)."""
+    r = resource.getrusage(resource.RUSAGE_THREAD)
+    return r.ru_utime + r.ru_stime
+
+
 def _f(x: float) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
 
@@ -162,7 +169,7 @@ class SeamPipeline:
                 keep_stages: bool = False) -> SeamResult:
         """Process one frame (a Frame, or an image with its capture time)."""
         t_start = time.perf_counter()
-        cpu_start = time.thread_time()
+        cpu_start = _thread_cpu_s()
         if isinstance(frame, Frame):
             image, t_s, index = frame.image, frame.t_s, frame.index
         else:
@@ -189,8 +196,8 @@ class SeamPipeline:
                               _f(arc.u_p_px) if arc and arc.ok else None,
                               _f(sp.u_px) if sp and sp.ok else None, _f(sp.v_px) if sp and sp.ok else None,
                               _f(sp.tip_u_px) if sp and sp.ok else None, roi.roi if roi and roi.ok else None,
-                              noise, reason, (time.perf_counter() - t_start) * 1e3, tm, stages,
-                              (time.thread_time() - cpu_start) * 1e3)
+                              noise, reason, (time.perf_counter() - t_start) * 1e3, tm,
+                              cpu_ms=(_thread_cpu_s() - cpu_start) * 1e3, stages=stages)
 
         t0 = time.perf_counter()
         if self.arc_roi is None or self.search_roi is None:
@@ -273,7 +280,8 @@ class SeamPipeline:
             return hold(out.reason, noise.kind, arc, roi, sp, conf if out.accepted else 0.0, raw, dpx)
         return SeamResult(index, t_s, True, float(out.value_mm), raw, dpx, conf, float(arc.u_p_px), float(sp.u_px),
                           float(sp.v_px), float(sp.tip_u_px), roi.roi, noise.kind, "",
-                          (time.perf_counter() - t_start) * 1e3, tm, stages, (time.thread_time() - cpu_start) * 1e3)
+                          (time.perf_counter() - t_start) * 1e3, tm,
+                          cpu_ms=(_thread_cpu_s() - cpu_start) * 1e3, stages=stages)
 
 
 def _intersect(a: Rect, b: Rect) -> Rect:

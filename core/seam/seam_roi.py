@@ -250,9 +250,31 @@ def fuse_windows(band: Rect, hog_scores: np.ndarray, lbp_scores: np.ndarray, max
 
 
 def seam_roi(gray: np.ndarray, search: Rect, model, max_dist_px: float = 100.0) -> tuple[SeamRoiResult, tuple]:
-    """ROI2 of a denoised grey image: score every window of ``search`` and fuse.
+    """ROI2 of a denoised grey image: score the windows of ``search`` and fuse.
 
-    Returns (result, (band, hog_scores, lbp_scores)) - the maps are kept for display.
+    The LBP SVM only scores the windows the fusion can keep: those whose centre lies within
+    ``max_dist_px`` (per axis, then by distance in ``fuse_windows``) of the HOG windows' centre,
+    and none at all when HOG found nothing - the result is the same as scoring every window.
+
+    Returns (result, (band, hog_scores, lbp_scores)) - the maps are kept for display
+    (LBP scores outside the scored region are -inf).
     """
-    band, hs, ls = score_windows(gray, search, model)
+    band = band_rect(search, gray.shape)
+    empty = np.zeros((0, 0), np.float32)
+    if band[2] < WIN_W or band[3] < WIN_H:
+        return fuse_windows(band, empty, empty), (band, empty, empty)
+    hs = hog_score_map(hog_block_grid(gray, band), model.hog_w, model.hog_b)
+    ls = np.full(hs.shape, -np.inf, np.float32)
+    jh, ih = np.nonzero(hs > model.hog_threshold)
+    if len(jh):
+        cx = band[0] + STRIDE * ih.mean() + WIN_W / 2
+        cy = band[1] + STRIDE * jh.mean() + WIN_H / 2
+        i0 = max(0, int(np.floor((cx - max_dist_px - WIN_W / 2 - band[0]) / STRIDE)))
+        i1 = min(hs.shape[1] - 1, int(np.ceil((cx + max_dist_px - WIN_W / 2 - band[0]) / STRIDE)))
+        j0 = max(0, int(np.floor((cy - max_dist_px - WIN_H / 2 - band[1]) / STRIDE)))
+        j1 = min(hs.shape[0] - 1, int(np.ceil((cy + max_dist_px - WIN_H / 2 - band[1]) / STRIDE)))
+        sub = (band[0] + STRIDE * i0, band[1] + STRIDE * j0,
+               STRIDE * (i1 - i0) + WIN_W, STRIDE * (j1 - j0) + WIN_H)
+        part = lbp_score_map(lbp_codes(gray, sub), model.lbp_w, model.lbp_b)
+        ls[j0:j0 + part.shape[0], i0:i0 + part.shape[1]] = part
     return fuse_windows(band, hs, ls, max_dist_px, model.hog_threshold, model.lbp_threshold), (band, hs, ls)

@@ -142,16 +142,35 @@ class TrackingSession:
         self.summary: SessionSummary | None = None
         self.setup_ms: float | None = None
         self.error: BaseException | None = None
-        if self.link is not None and self.rec is not None:
+        self._rec_lock = threading.Lock()
+        if self.link is not None:
             prev = self.link.on_event
 
             def on_event(kind: str, info: dict, _prev=prev) -> None:
-                if kind in ("sent", "ack", "connected", "disconnected"):
-                    self.rec.event("link", {"kind": kind, "t": time.time(), **info})
+                rec = self.rec
+                if rec is not None and kind in ("sent", "ack", "connected", "disconnected"):
+                    rec.event("link", {**info, "event": kind, "t": time.time()})
                 if _prev is not None:
                     _prev(kind, info)
 
             self.link.on_event = on_event
+
+    # ------------------------------------------------------------------ recording
+    def start_recording(self, writer) -> None:
+        """Record from the next frame on (frames, results, every sent link frame)."""
+        with self._rec_lock:
+            if self.rec is None:
+                self.rec = _Recorder(writer)
+
+    def stop_recording(self) -> dict | None:
+        """Stop recording, close the writer; returns {"frames", "dropped", "error"}."""
+        with self._rec_lock:
+            rec, self.rec = self.rec, None
+        if rec is None:
+            return None
+        rec.close()
+        return {"frames": rec.frames_written, "dropped": rec.frames_dropped, "error": rec.error,
+                "folder": str(getattr(rec.writer, "folder", ""))}
 
     # ------------------------------------------------------------------ control
     def start(self) -> "TrackingSession":
@@ -224,9 +243,10 @@ class TrackingSession:
                 if link is not None:
                     link.submit(Measurement(t_cap, res.valid, res.deviation_mm, res.confidence, None, frame.index))
                 self._account(res, frame)
-                if self.rec is not None:
-                    self.rec.frame(frame)
-                    self.rec.event("seam", {"index": frame.index, **res.to_dict()})
+                rec = self.rec
+                if rec is not None:
+                    rec.frame(frame)
+                    rec.event("seam", {"index": frame.index, **res.to_dict()})
                 if self.on_result is not None:
                     self.on_result(res, frame)
                 i += 1
@@ -235,8 +255,9 @@ class TrackingSession:
                 link.set_active(False)
             dur = time.perf_counter() - t_start
             time.sleep(0.05)  # let the link send what is queued before the counters are read
-            if self.rec is not None:
-                self.rec.close()
+            rec = self.rec
+            if rec is not None:
+                rec.close()
             self.summary = self._summarise(dur)
         return self.summary
 

@@ -66,8 +66,8 @@ class VirtualController:
         reconnect_s: period of reopen attempts.
     """
 
-    def __init__(self, port: str, baud: int = 115200, framing: str = "binary", gain: float = 0.5,
-                 max_step_mm: float = 0.3, scene=None, ack: bool = True, keep_seqs: bool = False,
+    def __init__(self, port: str, baud: int = 115200, framing: str = "binary", gain: float = 0.4,
+                 max_step_mm: float = 0.1, scene=None, ack: bool = True, keep_seqs: bool = False,
                  reconnect_s: float = 0.1, opener=None) -> None:
         self.port, self.baud, self.framing = port, baud, framing
         self.gain, self.max_step_mm = gain, max_step_mm

@@ -163,8 +163,11 @@ class WeldPoolScene:
         rng = np.random.default_rng(self.seed * 7919 + 17)
         # Deep in the pool, in its rear half (behind the arc), like the paper's tracers (z ~ -1.2
         # to -1.4 mm); they drift slowly with the flow.
-        rho0 = rng.uniform(0.15, 0.4, len(k))
-        phi0 = rng.uniform(np.deg2rad(110), np.deg2rad(250), len(k))
+        # (embedded in separate blind holes: spread over the rear half, well apart)
+        n = len(k)
+        rho0 = rng.uniform(0.15, 0.4, n)
+        span = np.deg2rad(140.0)
+        phi0 = np.deg2rad(110.0) + (k + 0.5) / n * span + rng.uniform(-0.25, 0.25, n) * span / n
         phi = phi0 + 0.25 * np.sin(2 * np.pi * t / 0.9 + k)
         x, y = _polar_to_xy(s, rho0, phi)
         return np.column_stack([x, y, self.height(x, y, index)])

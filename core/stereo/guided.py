@@ -38,6 +38,7 @@ class GuidedConfig:
     win_px: int = 11
     levels: int = 1
     fb_max_px: float = 0.25
+    min_eig: float = 1e-3            #: LK's minimum eigenvalue of the gradient matrix (aperture problem)
     field_window_px: float = 20.0
     field_min_points: int = 6
     field_max_gap_px: float = 45.0
@@ -101,9 +102,11 @@ def guided_pairs(
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
     win = (cfg.win_px, cfg.win_px)
     fwd, st1, _ = cv2.calcOpticalFlowPyrLK(grey_left, grey_right_warped, p0, p1.copy(), winSize=win,
-                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                           minEigThreshold=cfg.min_eig)
     bwd, st2, _ = cv2.calcOpticalFlowPyrLK(grey_right_warped, grey_left, fwd, p0.copy(), winSize=win,
-                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+                                           maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                           minEigThreshold=cfg.min_eig)
     fb = np.linalg.norm(bwd.reshape(-1, 2) - pts, axis=1)
     good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < cfg.fb_max_px)
     fr = fwd.reshape(-1, 2)

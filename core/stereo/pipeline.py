@@ -229,6 +229,19 @@ class PoolReconstructor:
         return 13.0
 
     # ------------------------------------------------------------------ the pair
+    def putative_matches(self, left: np.ndarray, right: np.ndarray, ratio: float | None = None) -> dict:
+        """Stages 1-4 only (pre-process, pre-warp, detect, describe, match) with an optional
+        other ratio: {"uv_left", "uv_right", "uv_right_warped", "ratio", "features_left",
+        "features_right"} (pixels as in ``PoolResult``). For benchmarks of the RANSAC stage."""
+        left8, right8 = to_bgr8(left, "left image"), to_bgr8(right, "right image")
+        right_w = _warp_right(right8, self.H) if self.cfg.prewarp else right8
+        L = _process_image(left8, self.cfg, "left image")
+        R = _process_image(right_w, self.cfg, "right image")
+        m = match_ratio(L.desc, R.desc, self.cfg.ratio if ratio is None else ratio)
+        uv_rw = R.kp.uv_px[m.right]
+        return {"uv_left": L.kp.uv_px[m.left], "uv_right": _apply_H(self.H, uv_rw) if self.cfg.prewarp else uv_rw,
+                "uv_right_warped": uv_rw, "ratio": m.ratio, "features_left": len(L.kp), "features_right": len(R.kp)}
+
     def reconstruct(self, left: np.ndarray, right: np.ndarray, progress: Progress | None = None,
                     names: tuple[str, str] = ("left image", "right image")) -> PoolResult:
         """Reconstruct the pool from one synchronised pair (BGR or grey, uint8/uint16)."""

@@ -52,7 +52,8 @@ def test_descriptor70_concatenates(rng):
     bgr = cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
     d, ok = descriptor70(g, bgr, np.array([[150.0, 120.0]]), np.array([1.5]), colour_weight=2.0)
     assert d.shape == (1, 70) and ok[0]
-    assert d[0, 64:67] == pytest.approx(2.0 * np.full(3, bgr[120, 150, 0] / 255.0), abs=0.02)
+    mean = bgr[119:122, 149:152, 0].astype(float).mean() / 255.0
+    assert d[0, 64:67] == pytest.approx(2.0 * np.full(3, mean), abs=1e-5)
 
 
 def test_ratio_test_keeps_distinct_matches_and_drops_ambiguous_ones(rng):

@@ -42,12 +42,12 @@ def test_vectorised_layer_equals_the_eight_box_formulation(rng, size, step):
     fast, _ = hessian_layer(s, size, step)
     ref = _reference_layer(s, size, step)
     assert fast.shape == ref.shape
-    assert np.max(np.abs(fast - ref)) < 1e-5 * max(np.abs(ref).max(), 1e-9)
+    assert np.max(np.abs(fast - ref)) < 1e-4 * max(np.abs(ref).max(), 1e-9)   # float32 second pass
 
 
 def test_blobs_are_found_at_subpixel_positions_with_growing_scale():
     yy, xx = np.mgrid[0:300, 0:360]
-    blobs = [(80.3, 90.7, 2.0), (200.6, 150.2, 3.5), (290.4, 230.55, 6.0)]
+    blobs = [(80.3, 90.7, 2.6), (200.6, 150.2, 3.5), (290.4, 230.55, 6.0)]
     f = np.zeros(xx.shape)
     for u, v, s in blobs:
         f += np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * s * s))

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt
-from PySide6.QtGui import QFont
+from PySide6.QtGui import QFont, QFontMetrics
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QLineEdit, QListWidget, QListWidgetItem, QProgressBar, QPushButton, QScrollArea,
+                               QLayout, QLineEdit, QListWidget, QListWidgetItem, QProgressBar, QPushButton, QScrollArea,
                                QSplitter, QTabWidget, QVBoxLayout, QWidget)
 
 from app.registry import CalibrationStep
@@ -121,6 +121,7 @@ class CameraStepPage(QWidget):
         # ---- left: controls
         panel = QWidget()
         left = QVBoxLayout(panel)
+        left.setSizeConstraint(QLayout.SizeConstraint.SetMinimumSize)  # scroll rather than overlap
         grp = QGroupBox("Target")
         form = QFormLayout(grp)
         self.target_box = QComboBox()
@@ -153,9 +154,12 @@ class CameraStepPage(QWidget):
         f.setPointSize(f.pointSize() + 2)
         f.setBold(True)
         self.hint.setFont(f)
+        self.hint.setMinimumHeight(int(2.3 * QFontMetrics(f).lineSpacing()))
         v.addWidget(self.hint)
         self.hint2 = QLabel()
         self.hint2.setWordWrap(True)
+        self.hint2.setMinimumHeight(int(4.3 * QFontMetrics(self.font()).lineSpacing()))
+        self.hint2.setAlignment(Qt.AlignmentFlag.AlignTop)
         v.addWidget(self.hint2)
         self.coverage_map = CoverageMapWidget()
         v.addWidget(self.coverage_map)
@@ -173,6 +177,7 @@ class CameraStepPage(QWidget):
             row.addWidget(w)
         v.addLayout(row)
         self.view_list = QListWidget()
+        self.view_list.setMinimumHeight(80)
         self.view_list.setMaximumHeight(130)
         self.view_list.currentRowChanged.connect(self._on_list_row)
         v.addWidget(self.view_list)

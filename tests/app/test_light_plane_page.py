@@ -1,0 +1,122 @@
+"""Calibrate > Light plane on simulated poses: capture in a worker, overlay, fit, 3-D view, alike-pose
+warning, save; and the image-folder path."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import app.workers as workers
+from app.context import AppContext
+
+pytestmark = pytest.mark.gl
+
+
+@pytest.fixture
+def env(tmp_path, monkeypatch):
+    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
+    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
+    return tmp_path
+
+
+@pytest.fixture
+def page(qtbot, env):
+    from app.calibrate.steps.light_plane import LightPlanePage
+
+    ctx = AppContext()
+    p = LightPlanePage(ctx, sim_poses=4)
+    qtbot.addWidget(p)
+    p.resize(1400, 850)
+    p.show()
+    qtbot.waitExposed(p)
+    yield p
+    workers.stop_all_tasks()
+    p.close()
+    assert workers.live_tasks() == 0
+
+
+def _capture(qtbot, page, n):
+    for _ in range(n):
+        before = len(page.observations)
+        page.capture()
+        qtbot.waitUntil(lambda: not page._busy() and len(page.observations) == before + 1, timeout=30000)
+
+
+def test_step_is_registered():
+    from app.registry import calibration_steps
+
+    step = next(s for s in calibration_steps() if s.key == "light_plane")
+    assert step.order == 20 and step.depends_on == ("camera",)
+
+
+def test_simulated_session_fit_view_save(qtbot, page, env):
+    from core.laser.plane_file import load_light_plane
+
+    assert page.is_sim and "simulator's exact camera" in page.status_label.text()
+    assert not page.save_button.isEnabled()
+    _capture(qtbot, page, 1)
+    assert page.fit is None and "at least two poses" in page.result_label.text()
+    # the overlay shows the board outline and the stripe points used
+    kinds = [type(o).__name__ for o in page.image_view.overlays()]
+    assert kinds.count("Points") == 2 and "Polyline" in kinds
+    _capture(qtbot, page, 2)
+    qtbot.waitUntil(lambda: page.fit is not None and not page._busy(), timeout=20000)
+    fit = page.fit
+    assert fit.rms_mm <= 0.02 and len(fit.per_pose) == 3
+    assert "RMS" in page.result_label.text() and page.pose_table.rowCount() == 3
+    assert page.pose_table.item(0, 3).text() != "–"
+    n_true, d_true = page.scene.light_plane
+    assert np.degrees(np.arccos(abs(fit.plane.normal @ n_true))) < 0.05
+    qtbot.waitUntil(lambda: page._scene3d is not None, timeout=5000)
+    assert {"pose 0", "pose 1", "pose 2", "plane"} <= set(page._scene3d.names())
+    qtbot.wait(300)
+    page._scene3d.render_now()
+    shot = page._scene3d.screenshot()
+    cv2.imwrite("/tmp/light_plane_3d.png", shot[..., ::-1])
+    colourful = (shot.max(axis=2).astype(int) - shot.min(axis=2)) > 90
+    assert colourful.sum() > 300
+    page.grab().save("/tmp/light_plane_page.png")
+
+    path = page.save()
+    assert path is not None and path.exists()
+    assert page.context.calibration_path("light_plane") == path.resolve()
+    lp = load_light_plane(path, camera=page.camera)
+    assert lp.rms_mm == pytest.approx(fit.rms_mm) and json.loads(path.read_text())["schema_version"] == 1
+
+
+def test_alike_poses_are_refused_with_a_message(qtbot, page):
+    _capture(qtbot, page, 1)
+    # the same pose twice: the lines coincide
+    page.observations.append(page.observations[0])
+    page.images.append(page.images[0])
+    page._after_change()
+    qtbot.waitUntil(lambda: not page._busy() and page.warning_label.text() != "", timeout=20000)
+    assert page.fit is None and "too alike" in page.warning_label.text()
+    assert not page.save_button.isEnabled()
+
+
+def test_image_folder(qtbot, page, env):
+    from core.sim.laser_scenes import LightPlaneScene
+
+    sc = LightPlaneScene(n_poses=2, seed=5)
+    folder = env / "imgs"
+    folder.mkdir()
+    for k in range(2):
+        off, on, _t = sc.render_pair(k)
+        cv2.imwrite(str(folder / f"p{k}_board.png"), off)
+        cv2.imwrite(str(folder / f"p{k}_laser.png"), on)
+    cv2.imwrite(str(folder / "stray_board.png"), off)  # no partner: reported, not used
+    page.source_combo.setCurrentText("Image folder")
+    assert page.camera is None and "Calibrate the camera first" in page.status_label.text()
+    assert not page.folder_button.isEnabled()
+    cam = env / "camera.json"
+    cam.write_text(json.dumps({"schema_version": 1, "kind": "camera_intrinsics", **sc.camera.to_dict()}))
+    page.context.set_calibration("camera", cam)
+    assert page.camera is not None and page.folder_button.isEnabled()
+    page.target_combo.setCurrentIndex(0)
+    page.load_folder(folder)
+    qtbot.waitUntil(lambda: page.fit is not None and not page._busy(), timeout=30000)
+    assert len(page.observations) == 2 and page.fit.rms_mm <= 0.02
+    assert "stray_board.png" in page.status_label.text()

@@ -1,0 +1,88 @@
+"""Inspect > Seam tracking: track the simulated K-TIG cell through the simulated controller
+(real pty), see the stages, the plot and the link panel, record, and stop every thread."""
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.context import AppContext
+from app.registry import inspect_modes
+
+
+@pytest.fixture
+def page(qtbot, tmp_path, monkeypatch):
+    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
+    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
+    ctx = AppContext()
+    mode = {m.key: m for m in inspect_modes()}["seam"]
+    w = mode.factory(ctx)
+    qtbot.addWidget(w)
+    w.resize(1500, 800)
+    w.show()
+    qtbot.waitExposed(w)
+    threads_before = {t.ident for t in threading.enumerate()}
+    yield ctx, w
+    w.shutdown()
+    qtbot.wait(50)
+    left = [t for t in threading.enumerate() if t.ident not in threads_before and t.is_alive()
+            and t.name.startswith(("tracking", "offset-link", "virtual-controller", "recorder"))]
+    assert not left, f"threads outlived the page: {[t.name for t in left]}"
+
+
+def test_mode_is_registered():
+    m = {m.key: m for m in inspect_modes()}
+    assert m["seam"].order == 20 and m["seam"].title == "Seam tracking"
+
+
+def test_track_shows_stages_plot_and_link_then_records(qtbot, page):
+    ctx, w = page
+    for cb in w.stage_boxes.values():
+        cb.setChecked(True)
+    assert w.start_tracking("sim:ktig")
+    assert w.track_btn.isChecked() and w.track_btn.text() == "Stop"
+    qtbot.waitUntil(lambda: w.plot.count >= 12, timeout=30000)
+    qtbot.waitUntil(lambda: w._last_shown is not None and w._last_shown[0].stages is not None, timeout=10000)
+    res, frame = w._last_shown
+    ov = w.overlays_for(res)
+    kinds = {type(o).__name__ for o in ov}
+    assert {"Rect", "Points", "Polyline", "Text"} <= kinds
+    # the seam point drawn where the pipeline found it, and that is where the simulator put it
+    if res.valid:
+        u, v = frame.meta["truth"]["seam_uv_px"]
+        assert abs(res.seam_u_px - u) < 1.5
+    qtbot.waitUntil(lambda: w.link_panel.text("state") == "connected", timeout=5000)
+    qtbot.waitUntil(lambda: w.link_panel.text("acks") not in ("-", "0"), timeout=5000)
+    assert w.link_panel.text("seq") != "-"
+    # record a few frames
+    w.record_btn.setChecked(True)
+    qtbot.waitUntil(lambda: w.plot.count >= 20, timeout=30000)
+    w.grab().save("/tmp/seam_mode.png")
+    w.record_btn.setChecked(False)
+    folder = w._recording_folder
+    assert folder is not None and (folder / "manifest.json").exists()
+    events = [json.loads(line) for line in (folder / "events" / "link.jsonl").read_text().splitlines()]
+    sent = [e for e in events if e["event"] == "sent"]
+    assert sent and all("seq" in e and "flags" in e for e in sent)
+    seam = (folder / "events" / "seam.jsonl").read_text().splitlines()
+    assert len(seam) >= 1
+    w.stop_tracking()
+    assert w.session is None and w.link is None and not w.track_btn.isChecked()
+    d = w.plot.data()
+    valid = d[~np.isnan(d[:, 1])]
+    assert len(valid) >= 5
+    # the plotted deviation follows the simulator's truth
+    ok = ~np.isnan(valid[:, 3])
+    assert np.median(np.abs(valid[ok, 1] - valid[ok, 3])) < 0.05
+
+
+def test_a_bad_port_is_reported_and_tracking_still_runs(qtbot, page, tmp_path):
+    ctx, w = page
+    assert w.start_tracking("sim:ktig", port=str(tmp_path / "no-such-port"))
+    qtbot.waitUntil(lambda: w.plot.count >= 3, timeout=30000)
+    qtbot.waitUntil(lambda: w.link_panel.text("state").startswith("disconnected"), timeout=5000)
+    assert "cannot open" in w.link_panel.text("state")
+    w.stop_tracking()
