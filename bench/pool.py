@@ -95,7 +95,7 @@ def main(argv: list[str]) -> int:
 
     stage_rows, acc_rows, dims_rows, t3_rows = [], [], [], []
     walls, cpus, trac_abs, trac_rel, near_abs, near_rel = [], [], [], [], [], []
-    surf_p95, base_trac = [], []
+    surf_p95, base_trac, rate_rows = [], [], []
     for f in frames:
         i = f.index
         res = rec.reconstruct(f.image, f.right)
@@ -105,6 +105,7 @@ def main(argv: list[str]) -> int:
         cpu = time.process_time() - c0
         walls.append(wall)
         cpus.append(cpu)
+        rate_rows.append((res.inlier_rate, res.inliers / max(res.keypoints["left"].get("described", 1), 1)))
         st = res.stage_seconds
         stage_rows.append((i, *(round(1e3 * st.get(k, 0.0), 1) for k in
                                 ("warp", "preprocess", "detect", "describe", "match", "ransac", "guided",
@@ -171,7 +172,11 @@ def main(argv: list[str]) -> int:
     print(table(stage_rows, ("pair", "warp", "preproc", "detect", "describe", "match", "ransac", "guided",
                              "triang", "surface", "WALL", "CPU")))
     wall_b, wall_m, cpu_m = min(walls), float(np.median(walls)), float(np.median(cpus))
-    print(f"\nwhole pair: best {1e3 * wall_b:.0f} ms, median of pair bests {1e3 * wall_m:.0f} ms wall, "
+    print(f"\ninlier rate: RANSAC inliers / matches {100 * np.min([r[0] for r in rate_rows]):.1f}-"
+          f"{100 * np.max([r[0] for r in rate_rows]):.1f} %; inliers / features of the left image (the paper's "
+          f"Table 3 denominator) {100 * np.min([r[1] for r in rate_rows]):.1f}-{100 * np.max([r[1] for r in rate_rows]):.1f} %"
+          f"   (paper {PAPER_RATE[0]}-{PAPER_RATE[1]} %)")
+    print(f"whole pair: best {1e3 * wall_b:.0f} ms, median of pair bests {1e3 * wall_m:.0f} ms wall, "
           f"median CPU {1e3 * cpu_m:.0f} ms  (bar <= 200 ms)")
     print(f"  vs the paper's improved RANSAC alone ({PAPER_RANSAC_S[0]}-{PAPER_RANSAC_S[1]} s): "
           f"{PAPER_RANSAC_S[0] / wall_m:.0f}x-{PAPER_RANSAC_S[1] / wall_m:.0f}x faster for the WHOLE pair "

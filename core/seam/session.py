@@ -75,6 +75,16 @@ class _Recorder:
                 self.error = str(exc)
 
 
+def _reason_key(reason: str) -> str:
+    """Group hold reasons: "low confidence 0.30 (seam point: ...)" -> "low confidence (seam point)"."""
+    if not reason:
+        return "hold"
+    head, _, rest = reason.partition(" (")
+    if head.startswith("low confidence"):
+        return f"low confidence ({rest.split(':')[0]})" if rest else "low confidence"
+    return head.split(":")[0]
+
+
 @dataclass
 class SessionSummary:
     frames_processed: int
@@ -273,7 +283,7 @@ class TrackingSession:
                 self._errors.append(float(truth["deviation_mm"]) - float(res.deviation_mm))
         else:
             self.held += 1
-            key = res.reason.split(" (")[0].split(":")[0] if res.reason else "hold"
+            key = _reason_key(res.reason)
             self._reasons[key] = self._reasons.get(key, 0) + 1
 
     def _summarise(self, dur: float) -> SessionSummary:

@@ -86,3 +86,35 @@ def test_a_bad_port_is_reported_and_tracking_still_runs(qtbot, page, tmp_path):
     qtbot.waitUntil(lambda: w.link_panel.text("state").startswith("disconnected"), timeout=5000)
     assert "cannot open" in w.link_panel.text("state")
     w.stop_tracking()
+
+
+def test_label_real_frames_by_clicking_and_train(qtbot, page):
+    import app.workers as workers
+    from core.seam.model_file import load_model
+    from core.sim.ktig import KtigScene
+
+    ctx, w = page
+    lp = w.label_page
+    w.tabs.setCurrentWidget(lp)
+    scene = KtigScene(seed=31)
+    f1, f2 = scene.render(300), KtigScene(seed=31, no_seam=[(0, 1e9)]).render(310)
+    lp.add_image(f1.image)
+    u, v = f1.meta["truth"]["seam_uv_px"]
+    lp.view.clicked.emit(u, v)                 # the technician clicks the seam point
+    lp.add_image(f2.image)
+    lp.mark_no_seam()
+    saved = json.loads(lp.labels_path.read_text())
+    assert saved["schema_version"] == 1 and len(saved["frames"]) == 2
+    assert saved["frames"][0]["seam_u_px"] == pytest.approx(u, abs=0.01) and saved["frames"][0]["labelled"]
+    assert saved["frames"][1]["seam_u_px"] is None and saved["frames"][1]["labelled"]
+    assert (lp.folder / saved["frames"][0]["image"]).exists()
+    lp.show_index(0)
+    w.grab().save("/tmp/seam_label.png")
+    lp.sim_frames.setValue(0)                  # the two labelled frames only (fast)
+    lp.train()
+    qtbot.waitUntil(lambda: lp.train_btn.isEnabled(), timeout=60000)
+    assert workers.stop_all_tasks() and workers.live_tasks() == 0
+    path = ctx.settings.get("seam_model")
+    assert path and Path(path).exists(), lp.info.text()
+    m = load_model(path)
+    assert m.report["positives"] >= 5 and m.report["data"]["labelled_frames"] == 2

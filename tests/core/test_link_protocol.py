@@ -96,3 +96,9 @@ def test_stream_decoder_resyncs_after_garbage_and_corruption(framing):
     assert got == [i for i in range(100) if i != 40]
     assert dec.crc_errors + dec.bad_frames >= 1
     assert all(f == frames[f.seq] for f in out)
+
+
+def test_the_documented_examples():
+    f = P.OffsetFrame(P.TYPE_OFFSET, 7, 123456, -125, 0, 87, P.FLAG_VALID)
+    assert P.encode_binary(f).hex(" ").upper() == "AA 55 01 01 07 00 40 E2 01 00 83 FF FF FF 00 00 00 00 57 01 00 00 A5 4B"
+    assert P.encode_ascii(f) == b"$WSOFS,7,123456,-0.125,0.000,87,01*4B\r\n"

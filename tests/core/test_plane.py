@@ -202,7 +202,7 @@ def test_cli_on_real_photos(real_data, tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     r = res["residuals"]
     assert len(r["per_pose"]) == 6 and not res["failed"]
-    # measured on these photos: RMS 0.21 mm, max 0.58 mm (board 530-770 mm away, ~1 mm per pixel)
+    # measured on these photos: RMS 0.28 mm, max 0.83 mm (board 530-770 mm away, ~1.2 mm per pixel)
     assert r["rms_mm"] < 0.4 and r["max_mm"] < 1.0 and r["n_inliers"] > 0.8 * r["n_points"]
     # the laser sits ~40 mm beside the camera: a grazing triangulation angle is reported
     assert res["conditioning"]["triangulation_deg"] < 10 and any("grazing" in w for w in res["warnings"])

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QObject, Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QLabel, QPushButton, QSpinBox,
-                               QSplitter, QVBoxLayout, QWidget)
+                               QSplitter, QTabWidget, QVBoxLayout, QWidget)
 
 from app.registry import InspectMode
 from widgets.deviation_plot import DeviationPlot
@@ -159,9 +159,19 @@ class SeamTrackingPage(QWidget):
         self.status = QLabel("Ready: choose a source and a port, then press Track.")
         self.status.setObjectName("seamStatus")
         self.status.setWordWrap(True)
+        track_tab = QWidget()
+        tl = QVBoxLayout(track_tab)
+        tl.setContentsMargins(0, 0, 0, 0)
+        tl.addLayout(bar)
+        tl.addWidget(split, 1)
+        self.label_page = SeamLabelPage(context, current_frame=self._current_image)
+        self.tabs = QTabWidget()
+        self.tabs.setObjectName("seamTabs")
+        self.tabs.setDocumentMode(True)
+        self.tabs.addTab(track_tab, "Track")
+        self.tabs.addTab(self.label_page, "Label frames && train")
         lay = QVBoxLayout(self)
-        lay.addLayout(bar)
-        lay.addWidget(split, 1)
+        lay.addWidget(self.tabs, 1)
         lay.addWidget(self.status)
 
         self._paint_timer = QTimer(self)
@@ -173,6 +183,9 @@ class SeamTrackingPage(QWidget):
         app = QCoreApplication.instance()
         if app is not None:
             app.aboutToQuit.connect(self.shutdown)
+
+    def _current_image(self):
+        return self._last_shown[1].image if self._last_shown is not None else None
 
     # ------------------------------------------------------------------ tracking
     def _model(self):
@@ -459,6 +472,203 @@ class SeamTrackingPage(QWidget):
         if self._last_shown is None:
             return
         self.view.set_overlays(self.overlays_for(self._last_shown[0]))
+
+
+class SeamLabelPage(QWidget):
+    """Label real frames by clicking the seam point, then train a seam-window model from them.
+
+    Labels are kept in ``DATA_DIR/seam_labels/labels.json`` (the ``weldscope train-seam --labels``
+    format), written atomically after every change. "Add current frame" saves the frame the
+    tracking view shows; "Add images..." takes image files. A click sets the seam point (where the
+    seam meets the pool); "No seam" marks a frame without one (it yields negative windows only).
+    "Train" fits the HOG and LBP SVMs on these frames plus simulated ones (a worker thread), saves
+    the model under ``DATA_DIR/models/`` and selects it (setting ``seam_model``).
+    """
+
+    def __init__(self, context: Any, current_frame=None, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.context = context
+        self._current_frame = current_frame or (lambda: None)
+        self.folder = Path(context.data_dir) / "seam_labels"
+        self.labels_path = self.folder / "labels.json"
+        self.frames: list[dict] = []
+        self.i = -1
+        self.task = None
+        self._load()
+        self.view = ImageView(placeholder="Add frames to label: click the point where the seam meets the pool")
+        self.view.clicked.connect(self._on_click)
+        row = QHBoxLayout()
+        self.add_current_btn = QPushButton("Add current frame")
+        self.add_current_btn.clicked.connect(self.add_current_frame)
+        self.add_files_btn = QPushButton("Add images...")
+        self.add_files_btn.clicked.connect(self._ask_images)
+        self.prev_btn = QPushButton("< Previous")
+        self.prev_btn.clicked.connect(lambda: self.show_index(self.i - 1))
+        self.next_btn = QPushButton("Next >")
+        self.next_btn.clicked.connect(lambda: self.show_index(self.i + 1))
+        self.no_seam_btn = QPushButton("No seam")
+        self.no_seam_btn.clicked.connect(self.mark_no_seam)
+        self.sim_frames = QSpinBox()
+        self.sim_frames.setRange(0, 1000)
+        self.sim_frames.setValue(100)
+        self.sim_frames.setToolTip("simulated frames added to the labelled ones")
+        self.train_btn = QPushButton("Train")
+        self.train_btn.clicked.connect(self.train)
+        for wdg in (self.add_current_btn, self.add_files_btn, self.prev_btn, self.next_btn, self.no_seam_btn):
+            row.addWidget(wdg)
+        row.addStretch(1)
+        row.addWidget(QLabel("+ simulated frames"))
+        row.addWidget(self.sim_frames)
+        row.addWidget(self.train_btn)
+        self.info = QLabel()
+        self.info.setObjectName("seamLabelInfo")
+        self.info.setWordWrap(True)
+        lay = QVBoxLayout(self)
+        lay.addLayout(row)
+        lay.addWidget(self.view, 1)
+        lay.addWidget(self.info)
+        self.show_index(len(self.frames) - 1)
+
+    # ---- storage
+    def _load(self) -> None:
+        import json
+
+        if self.labels_path.exists():
+            try:
+                self.frames = json.loads(self.labels_path.read_text(encoding="utf-8")).get("frames", [])
+            except (OSError, ValueError):
+                self.frames = []
+
+    def _save(self) -> None:
+        from core.io.atomic import write_json_atomic
+
+        write_json_atomic(self.labels_path, {"schema_version": 1, "frames": self.frames})
+
+    # ---- frames
+    def add_image(self, image: np.ndarray) -> None:
+        import cv2
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        name = time.strftime("frame-%Y%m%d-%H%M%S") + f"-{len(self.frames):04d}.png"
+        cv2.imwrite(str(self.folder / name), image)
+        self.frames.append({"image": name, "seam_u_px": None, "seam_v_px": None, "labelled": False})
+        self._save()
+        self.show_index(len(self.frames) - 1)
+
+    def add_current_frame(self) -> None:
+        img = self._current_frame()
+        if img is None:
+            self.info.setText("No frame yet: start tracking (or add image files).")
+            return
+        self.add_image(img)
+
+    def add_files(self, paths: list[str]) -> None:
+        import cv2
+
+        for p in paths:
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+            if img is None:
+                self.info.setText(f"{p} is not a readable image.")
+                continue
+            self.add_image(img)
+
+    def _ask_images(self) -> None:
+        paths, _ = QFileDialog.getOpenFileNames(self, "Frames to label", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
+        self.add_files(paths)
+
+    def show_index(self, i: int) -> None:
+        import cv2
+
+        if not self.frames:
+            self.i = -1
+            self.view.set_image(None)
+            self.info.setText("No frames yet.")
+            return
+        self.i = int(np.clip(i, 0, len(self.frames) - 1))
+        f = self.frames[self.i]
+        img = cv2.imread(str(self.folder / f["image"]), cv2.IMREAD_UNCHANGED)
+        self.view.set_image(img)
+        self._draw()
+
+    def _draw(self) -> None:
+        f = self.frames[self.i]
+        ov = []
+        if f.get("seam_u_px") is not None:
+            u, v = f["seam_u_px"], f["seam_v_px"]
+            ov = [Points(np.array([[u, v]]), COL["seam"], 10), Text(u + 10, v + 10, f"seam ({u:.1f}, {v:.1f})", COL["seam"])]
+        self.view.set_overlays(ov)
+        n_done = sum(1 for x in self.frames if x.get("labelled"))
+        state = ("no seam" if f.get("labelled") and f.get("seam_u_px") is None
+                 else "labelled" if f.get("labelled") else "click the seam point")
+        self.info.setText(f"Frame {self.i + 1} of {len(self.frames)} ({state}); {n_done} labelled. "
+                          f"Labels: {self.labels_path}")
+
+    def _on_click(self, u: float, v: float) -> None:
+        if self.i < 0:
+            return
+        self.frames[self.i].update(seam_u_px=round(float(u), 2), seam_v_px=round(float(v), 2), labelled=True)
+        self._save()
+        self._draw()
+
+    def mark_no_seam(self) -> None:
+        if self.i < 0:
+            return
+        self.frames[self.i].update(seam_u_px=None, seam_v_px=None, labelled=True)
+        self._save()
+        self._draw()
+
+    # ---- training
+    def train(self) -> None:
+        from app.workers import run_task
+
+        labelled = [f for f in self.frames if f.get("labelled")]
+        if not labelled and self.sim_frames.value() == 0:
+            self.info.setText("Nothing to train on: label frames, or add simulated frames.")
+            return
+        out = Path(self.context.data_dir) / "models" / time.strftime("seam_svm-%Y%m%d-%H%M%S.json")
+        self.train_btn.setEnabled(False)
+        self.info.setText(f"Training on {len(labelled)} labelled + {self.sim_frames.value()} simulated frames...")
+        self.task = run_task(self, _train_job, str(self.folder), labelled, self.sim_frames.value(), str(out),
+                             on_done=self._trained, on_error=self._train_failed,
+                             on_progress=lambda f, t: self.info.setText(f"{int(f * 100)} % {t}"))
+
+    def _trained(self, result: dict) -> None:
+        self.train_btn.setEnabled(True)
+        self.context.settings.set("seam_model", result["path"])
+        self.context.settings.save()
+        ho = result.get("held_out") or {}
+        acc = (f"held-out accuracy HOG {ho['hog']['accuracy']:.3f}, LBP {ho['lbp']['accuracy']:.3f}; "
+               if ho.get("hog") else "")
+        self.info.setText(f"Model saved to {result['path']} and selected for tracking ({acc}"
+                          f"{result['positives']} positive / {result['negatives']} negative windows).")
+
+    def _train_failed(self, exc: BaseException, tb: str) -> None:
+        self.train_btn.setEnabled(True)
+        self.info.setText(f"Training failed: {exc}")
+
+
+def _train_job(folder: str, labelled: list[dict], sim_frames: int, out: str, progress=None) -> dict:
+    """Worker: windows from the labelled frames (+ simulated ones), train, save."""
+    import cv2
+
+    from core.seam.model_file import save_model
+    from core.seam.training import WindowSet, simulated_windows, train_seam_model, windows_from_labels
+
+    sets, settings = [], {}
+    if sim_frames > 0:
+        ws, settings = simulated_windows(sim_frames, progress=progress)
+        sets.append(ws)
+    if labelled:
+        imgs = [cv2.imread(str(Path(folder) / f["image"]), cv2.IMREAD_UNCHANGED) for f in labelled]
+        pts = [None if f.get("seam_u_px") is None else (f["seam_u_px"], f["seam_v_px"]) for f in labelled]
+        lw = windows_from_labels(imgs, pts)
+        lw.group = lw.group + 100000
+        sets.append(lw)
+        settings["labelled_frames"] = len(labelled)
+    model = train_seam_model(WindowSet.concat(sets), settings, progress=progress)
+    save_model(out, model)
+    return {"path": out, "positives": model.report["positives"], "negatives": model.report["negatives"],
+            "held_out": model.report["held_out"]}
 
 
 def _factory(context: Any) -> QWidget:
