@@ -201,7 +201,8 @@ class CameraModel:
             d[..., 0] = xy[:, 0].reshape(h * s, w * s)
             d[..., 1] = xy[:, 1].reshape(h * s, w * s)
             d[..., 2] = 1.0
-            cache.clear()
+            if len(cache) >= 3:  # keep a few factors (a scene may mix supersampled and plain renders)
+                cache.pop(next(iter(cache)))
             cache[key] = d
         return cache[key]
 

@@ -136,11 +136,17 @@ def load_camera_calibration(
         raise CompatibilityError(
             f"{path} was made for camera '{d.get('camera_id')}', but this is camera '{expected_camera_id}'. "
             "Use the calibration of this camera, or recalibrate.")
+    def num(v) -> float:  # absent or null figures (a hand-written file) read as NaN, not a crash
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return float("nan")
+
     return CameraCalibration(
         camera=cam,
-        rms_px=float(d.get("rms_px", float("nan"))),
-        per_view_rms_px=[float(v) for v in d.get("per_view_rms_px", [])],
-        std_intrinsics={k: float(v) for k, v in d.get("std_intrinsics", {}).items()},
+        rms_px=num(d.get("rms_px")),
+        per_view_rms_px=[num(v) for v in d.get("per_view_rms_px") or []],
+        std_intrinsics={k: num(v) for k, v in (d.get("std_intrinsics") or {}).items()},
         views_used=list(d.get("views_used", [])),
         target=dict(d.get("target", {})),
         created=str(d.get("created", "")),

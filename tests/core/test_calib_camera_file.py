@@ -72,3 +72,18 @@ def test_invalid_document_never_replaces_a_good_file(tmp_path, result):
         save_camera_calibration(good, bad)
     assert good.read_bytes() == before
     assert [q.name for q in tmp_path.iterdir()] == ["camera.json"]  # no temp file left behind
+
+
+def test_hand_written_file_with_null_figures_loads(tmp_path):
+    """A file typed by hand (null residuals) loads; its figures read as NaN."""
+    import json
+    import math
+
+    from core.calib.camera_file import load_camera_calibration
+
+    p = tmp_path / "cam.json"
+    p.write_text(json.dumps({"schema_version": 1, "camera_matrix": [[500, 0, 320], [0, 500, 240], [0, 0, 1]],
+                             "dist_coeffs": [0, 0, 0, 0, 0], "image_size": [640, 480], "rms_px": None,
+                             "per_view_rms_px": None, "std_intrinsics": None}))
+    cal = load_camera_calibration(p)
+    assert math.isnan(cal.rms_px) and cal.per_view_rms_px == [] and cal.camera.size == (640, 480)
