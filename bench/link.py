@@ -23,7 +23,7 @@ from core.link.serial_link import SerialLink
 from core.seam.model_file import load_model
 from core.seam.pipeline import SeamPipeline
 from core.seam.session import TrackingSession
-from core.sim.controller import PtyPair, VirtualController, wait_for  # noqa: F401
+from core.sim.controller import PtyPair, VirtualController, wait_for
 from core.sim.ktig import KtigScene
 
 

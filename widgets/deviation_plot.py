@@ -95,7 +95,10 @@ class DeviationPlot(QWidget):
                 c.setData([], [])
             return
         x, dev, conf, truth = d.T
-        self.curve.setData(x, dev)
+        if np.isnan(dev).all():
+            self.curve.setData([], [])
+        else:
+            self.curve.setData(x, dev)
         held = np.isnan(dev)
         self.holds.setData(x[held], np.zeros(int(held.sum())))
         ok = ~np.isnan(truth)

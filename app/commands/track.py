@@ -11,7 +11,6 @@ import json
 import sys
 import time
 
-from core.errors import InputError
 
 
 def register(subparsers) -> None:
@@ -125,6 +124,10 @@ def run(args) -> int:
               f"pipeline p50 {ms(out.get('pipeline_p50_ms'))}  p99 {ms(out.get('pipeline_p99_ms'))}")
         if out.get("error_mean_abs_mm") is not None:
             print(f"vs simulator truth: mean |error| {out['error_mean_abs_mm']:.4f} mm, max {out['error_max_abs_mm']:.4f} mm")
+        if out.get("recorded_frames") is not None:
+            print(f"recorded {out['recorded_frames']} frames to {args.record}"
+                  + (f" ({out['recorded_frames_dropped']} skipped: the disk could not keep up; results and "
+                     "every sent frame are all recorded)" if out.get("recorded_frames_dropped") else ""))
         if "controller" in out:
             print(f"simulated controller: {out['controller']}")
     return 0

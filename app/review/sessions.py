@@ -2,6 +2,8 @@
 
 Sources of sessions:
 - every recording folder (a folder with ``manifest.json``) directly under ``<data_dir>/recordings``;
+- every scan session folder (manifest format "weldscope-scan", ``core.io.scan_session``) directly
+  under ``<data_dir>/scans``;
 - every entry of the SQLite catalog (``core.io.catalog``), wherever its path is.
 Both are merged by absolute path. The list reads only manifests and catalog rows (fast);
 ``session_details`` does the full ``describe()`` (which checks every frame) for one session.
@@ -46,6 +48,11 @@ class SessionRow:
             return "not closed"
         return "indexed" if self.indexed else "on disk"
 
+    @property
+    def summary_text(self) -> str:
+        """One line for the list: scans' "Sa 12.3 um, graded rough, 120 mm" (from the catalog or manifest)."""
+        return str(self.summary.get("text") or "")
+
 
 def _index_duration(folder: Path) -> float | None:
     """Duration (s) from index.jsonl's first and last complete lines, reading only the file's
@@ -80,14 +87,39 @@ def _manifest_row(folder: Path) -> SessionRow | None:
                       frames=m.get("frame_count"), closed=bool(m.get("closed")), duration_s=duration)
 
 
-def list_sessions(recordings_dir: str | Path, catalog_path: str | Path | None) -> list[SessionRow]:
-    """All sessions, newest first."""
+def _scan_row(folder: Path) -> SessionRow | None:
+    """A scan session folder's row from its manifest (None when it is not a scan session)."""
+    from core.io.scan_session import FORMAT
+
+    try:
+        m = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return SessionRow(path=str(folder.resolve()), kind="scan", source="(damaged manifest)",
+                          summary={"text": "manifest.json is damaged"})
+    if not isinstance(m, dict) or m.get("format") != FORMAT:
+        return None
+    counts = m.get("counts") or {}
+    return SessionRow(path=str(folder.resolve()), kind="scan", created=str(m.get("created") or ""),
+                      source=str(m.get("source") or ""),
+                      summary={"text": str(m.get("summary") or ""), "points": counts.get("points"),
+                               "frame": m.get("frame")})
+
+
+def list_sessions(recordings_dir: str | Path, catalog_path: str | Path | None,
+                  scans_dir: str | Path | None = None) -> list[SessionRow]:
+    """All sessions, newest first (``scans_dir``: also the scan sessions folder, e.g. ``<data_dir>/scans``)."""
     rows: dict[str, SessionRow] = {}
     rdir = Path(recordings_dir)
     if rdir.is_dir():
         for sub in sorted(rdir.iterdir()):
             if sub.is_dir() and (sub / "manifest.json").exists():
                 r = _manifest_row(sub)
+                if r is not None:
+                    rows[r.path] = r
+    if scans_dir is not None and Path(scans_dir).is_dir():
+        for sub in sorted(Path(scans_dir).iterdir()):
+            if sub.is_dir() and (sub / "manifest.json").exists():
+                r = _scan_row(sub)
                 if r is not None:
                     rows[r.path] = r
     if catalog_path is not None and Path(catalog_path).exists():
@@ -97,11 +129,13 @@ def list_sessions(recordings_dir: str | Path, catalog_path: str | Path | None) -
             if r is None:
                 r = SessionRow(path=s.path, kind=s.kind, created=s.created, exists=s.exists)
                 if s.exists and (Path(s.path) / "manifest.json").exists():
-                    m = _manifest_row(Path(s.path))
+                    m = _scan_row(Path(s.path)) if s.kind == "scan" else _manifest_row(Path(s.path))
                     if m is not None:
-                        r.closed, r.source = m.closed, m.source
+                        r.closed, r.source, r.summary = m.closed, m.source, m.summary
                 rows[s.path] = r
-            r.kind, r.indexed, r.catalog_id, r.summary = s.kind, True, s.id, summ
+            r.kind, r.indexed, r.catalog_id = s.kind, True, s.id
+            # the scan's own manifest (the file on disk) wins over the catalog's copy of its summary
+            r.summary = {**summ, **{k: v for k, v in r.summary.items() if v not in (None, "")}}
             r.created = r.created or s.created
             r.source = r.source or str(summ.get("source") or "")
             if summ.get("frames") is not None:

@@ -1,11 +1,14 @@
-"""The Review workspace: stored sessions, their details, and replay in Inspect.
+"""The Review workspace: stored sessions, their details, replay in Inspect, offline review of scans.
 
-Lists the recordings under ``<data_dir>/recordings`` and everything in the session catalog
-(``<data_dir>/catalog.sqlite``). Selecting one shows its ``describe()`` information and first
-frame; "Replay in Inspect" makes it the active source (``context.request_source("replay:DIR")``)
-and emits ``replay_requested`` so the main window switches to Inspect. "Add to catalog..."
-indexes a recording folder stored elsewhere; "Remove from list" removes the catalog entry only
-(files are never deleted here). Listing and describing run in worker threads.
+Lists the recordings under ``<data_dir>/recordings``, the scan sessions under ``<data_dir>/scans``
+and everything in the session catalog (``<data_dir>/catalog.sqlite``). Selecting a recording shows
+its ``describe()`` information and first frame; "Replay in Inspect" makes it the active source
+(``context.request_source("replay:DIR")``) and emits ``replay_requested`` so the main window
+switches to Inspect. Selecting a scan session shows it in ``app.review.scan_view.ScanView``
+(3-D view, height map, report, segment plot, re-analysis, export). "Import height map..." turns
+an .npy/.csv/.x3p file into a new scan session. "Add to catalog..." indexes a recording or scan
+folder stored elsewhere; "Remove from list" removes the catalog entry only (files are never
+deleted here). Listing, describing, loading and analysing run in worker threads.
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from typing import Any
 
 from PySide6.QtCore import QUrl, Qt, Signal
 from PySide6.QtGui import QColor, QDesktopServices
-from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QFrame, QHBoxLayout, QHeaderView, QLabel,
+from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QFrame, QHBoxLayout, QHeaderView, QInputDialog, QLabel,
                                QPushButton, QSplitter, QStackedWidget, QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout,
                                QWidget)
 
@@ -27,7 +30,7 @@ from widgets.image_view import ImageView
 
 log = logging.getLogger(__name__)
 
-COLUMNS = ["Created", "Name", "Kind", "Frames", "Duration", "Source", "Status"]
+COLUMNS = ["Created", "Name", "Kind", "Frames", "Duration", "Source", "Summary", "Status"]
 STATUS_COLOURS = {"indexed": "#2e9d4f", "on disk": "#aab4be", "not closed": "#d49a00", "missing": "#c8372d"}
 
 
@@ -35,10 +38,41 @@ def _fmt_created(s: str) -> str:
     return s.replace("T", "  ").split("+")[0] if s else ""
 
 
+def _fmt_source(s: str) -> str:
+    """Short source text for the list ("import: map.x3p", "replay: 2026..._sim"); the full one is the tooltip."""
+    for prefix in ("import:", "replay:"):
+        if s.startswith(prefix):
+            return f"{prefix} {Path(s[len(prefix):]).name}"
+    return s
+
+
+def _import_needs_spacing(path: str) -> bool:
+    """True when a height-map file does not carry its spacing (.npy without side .json, CSV without dx_mm)."""
+    from core.io.heightmap_files import side_json_path
+
+    p = Path(path)
+    if p.suffix.lower() == ".npy":
+        return not side_json_path(p).exists()
+    if p.suffix.lower() == ".csv":
+        try:
+            with open(p, encoding="utf-8-sig", errors="replace") as fh:
+                for _ in range(50):
+                    line = fh.readline()
+                    if not line:
+                        break
+                    if line.lstrip().startswith("#") and "dx_mm" in line.lower():
+                        return False
+        except OSError:
+            return False
+        return True
+    return False
+
+
 class ReviewWorkspace(QWidget):
     replay_requested = Signal(str)
     sessions_loaded = Signal(int)
     details_loaded = Signal(str)
+    scan_imported = Signal(str)
 
     def __init__(self, context: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -63,15 +97,20 @@ class ReviewWorkspace(QWidget):
         bl.addWidget(self.count_label)
         bl.addStretch(1)
         self.refresh_button = QPushButton("\u21bb  Refresh")
+        self.import_button = QPushButton("Import height map\u2026")
+        self.import_button.setToolTip("Turn a height map (.npy, .csv, .x3p) into a scan session: analysed, graded, "
+                                      "stored under the data folder's scans/ and indexed")
         self.add_button = QPushButton("Add to catalog\u2026")
         self.remove_button = QPushButton("Remove from list")
         self.open_button = QPushButton("Open folder")
         self.replay_button = QPushButton("\u25b6  Replay in Inspect")
         self.replay_button.setObjectName("primaryButton")
         self.remove_button.setToolTip("Removes the catalog entry only; the files stay on disk")
-        for b in (self.refresh_button, self.add_button, self.remove_button, self.open_button, self.replay_button):
+        for b in (self.refresh_button, self.import_button, self.add_button, self.remove_button, self.open_button,
+                  self.replay_button):
             bl.addWidget(b)
         self.refresh_button.clicked.connect(self.refresh)
+        self.import_button.clicked.connect(self._ask_import)
         self.add_button.clicked.connect(self._ask_add)
         self.remove_button.clicked.connect(self.remove_selected)
         self.open_button.clicked.connect(self._open_folder)
@@ -91,8 +130,9 @@ class ReviewWorkspace(QWidget):
         self.table.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.table.itemSelectionChanged.connect(self._on_selection)
         self.table.itemDoubleClicked.connect(lambda *_: self.replay_selected())
-        self.empty_label = QLabel("No stored sessions yet.\n\nRecord one in Inspect (\u25cf Record), or add a "
-                                  "recording folder with \u201cAdd to catalog\u2026\u201d.")
+        self.empty_label = QLabel("No stored sessions yet.\n\nRecord one in Inspect (\u25cf Record), import a height "
+                                  "map with \u201cImport height map\u2026\u201d, or add a folder with "
+                                  "\u201cAdd to catalog\u2026\u201d.")
         self.empty_label.setObjectName("placeholderText")
         self.empty_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.empty_label.setWordWrap(True)
@@ -113,10 +153,15 @@ class ReviewWorkspace(QWidget):
         self.info = QTextBrowser()
         self.info.setOpenLinks(False)
         rl.addWidget(self.info, 2)
-        split.addWidget(right)
+        self.detail_stack = QStackedWidget()
+        self.detail_stack.addWidget(right)
+        self.recording_panel = right
+        self.scan_view = None          # app.review.scan_view.ScanView, built when a scan is first selected
+        split.addWidget(self.detail_stack)
         split.setStretchFactor(0, 3)
         split.setStretchFactor(1, 2)
         split.setSizes([820, 560])
+        self.split = split
         root.addWidget(split, 1)
 
         runner = getattr(context, "source_runner", None)
@@ -134,11 +179,15 @@ class ReviewWorkspace(QWidget):
     def catalog_path(self) -> Path:
         return Path(self.context.data_dir) / CATALOG_FILENAME
 
+    @property
+    def scans_dir(self) -> Path:
+        return Path(self.context.data_dir) / "scans"
+
     # ---------------------------------------------------------------- list
     def refresh(self) -> None:
         """Reload the session list (worker thread)."""
         self.count_label.setText("loading\u2026")
-        t = run_task(self, list_sessions, self.recordings_dir, self.catalog_path,
+        t = run_task(self, list_sessions, self.recordings_dir, self.catalog_path, self.scans_dir,
                      on_done=self._on_sessions, on_error=self._on_error)
         self._tasks = [x for x in self._tasks if x.running] + [t]
 
@@ -149,18 +198,23 @@ class ReviewWorkspace(QWidget):
         for r, s in enumerate(self.rows):
             dur = f"{s.duration_s:.1f} s" if s.duration_s is not None else ""
             vals = [_fmt_created(s.created), s.name, s.kind, "" if s.frames is None else str(s.frames), dur,
-                    s.source, s.status]
+                    _fmt_source(s.source), s.summary_text, s.status]
             for c, v in enumerate(vals):
                 item = QTableWidgetItem(v)
-                item.setToolTip(s.path)
+                item.setToolTip(s.path if c != 5 else f"{s.source}\n{s.path}")
                 if c == len(vals) - 1:
                     item.setForeground(QColor(STATUS_COLOURS.get(s.status, "#aab4be")))
                 self.table.setItem(r, c, item)
         n = len(self.rows)
         self.count_label.setText(f"{n} session{'s' if n != 1 else ''}")
-        self.count_label.setToolTip(f"Recordings folder: {self.recordings_dir}\nCatalog: {self.catalog_path}")
+        self.count_label.setToolTip(f"Recordings folder: {self.recordings_dir}\nScans folder: {self.scans_dir}\n"
+                                    f"Catalog: {self.catalog_path}")
         self.list_stack.setCurrentWidget(self.table if n else self.empty_label)
-        if selected:
+        target = getattr(self, "_select_after_refresh", None)
+        self._select_after_refresh = None
+        if target and self.select_path(target):
+            pass
+        elif selected:
             self.select_path(selected)
         elif n:
             self.table.selectRow(0)
@@ -205,6 +259,10 @@ class ReviewWorkspace(QWidget):
         if r is None:
             return
         self.detail_title.setText(r.name)
+        if r.exists and self._is_scan_folder(r):
+            self._show_scan(r)
+            return
+        self._show_recording_panel()
         if not r.exists:
             self.thumb.clear()
             self.info.setHtml(f"<p style='color:#ff8a80'><b>Missing:</b> {r.path} is no longer on disk. "
@@ -220,6 +278,66 @@ class ReviewWorkspace(QWidget):
                      on_done=lambda info, req=req: self._on_details(req, info),
                      on_error=lambda exc, tb, req=req: self._on_details_error(req, exc))
         self._tasks = [x for x in self._tasks if x.running] + [t]
+
+    # ---------------------------------------------------------------- scans
+    @staticmethod
+    def _is_scan_folder(r: SessionRow) -> bool:
+        return r.kind == "scan" and Path(r.path).is_dir()
+
+    def _ensure_scan_view(self):
+        if self.scan_view is None:
+            from app.review.scan_view import ScanView
+
+            self.scan_view = ScanView(self.context)
+            self.detail_stack.addWidget(self.scan_view)
+        return self.scan_view
+
+    def _show_scan(self, r: SessionRow) -> None:
+        view = self._ensure_scan_view()
+        if self.detail_stack.currentWidget() is not view:
+            self.detail_stack.setCurrentWidget(view)
+            total = max(sum(self.split.sizes()), 1000)
+            self.split.setSizes([int(total * 0.36), total - int(total * 0.36)])
+        if view.folder != r.path or view.data is None:
+            view.open(r.path)
+
+    def _show_recording_panel(self) -> None:
+        if self.detail_stack.currentWidget() is not self.recording_panel:
+            self.detail_stack.setCurrentWidget(self.recording_panel)
+            total = max(sum(self.split.sizes()), 1000)
+            self.split.setSizes([int(total * 0.6), total - int(total * 0.6)])
+
+    def import_heightmap(self, path: str | Path, spacing_mm: float | None = None, cutoff_mm: float = 0.8) -> None:
+        """Import a height-map file as a new scan session under ``<data_dir>/scans`` (worker); the list
+        then selects it and ``scan_imported`` is emitted with its folder."""
+        from core.io.scan_session import import_heightmap_file, new_scan_folder
+
+        folder = new_scan_folder(self.context.data_dir, Path(path).stem)
+        self.count_label.setText(f"importing {Path(path).name}\u2026")
+        t = run_task(self, import_heightmap_file, str(path), folder, spacing_mm, cutoff_mm, None, self.catalog_path,
+                     on_done=self._on_imported, on_error=self._on_error)
+        self._tasks = [x for x in self._tasks if x.running] + [t]
+
+    def _on_imported(self, session: Any) -> None:
+        folder = str(session.folder)
+        self.context.status_message.emit(f"Imported as scan session {folder}: {session.summary}")
+        self._select_after_refresh = folder
+        self.refresh()
+        self.scan_imported.emit(folder)
+
+    def _ask_import(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Import a height map as a scan session", str(self.context.data_dir),
+                                              "Height maps (*.npy *.csv *.x3p)")
+        if not path:
+            return
+        spacing = None
+        if _import_needs_spacing(path):
+            spacing, ok = QInputDialog.getDouble(
+                self, "Point spacing", f"{Path(path).name} does not say its point spacing.\n"
+                "Distance between neighbouring points (mm):", 0.05, 0.0001, 100.0, 4)
+            if not ok:
+                return
+        self.import_heightmap(path, spacing)
 
     def _on_details(self, req: int, info: dict[str, Any]) -> None:
         if req != self._detail_request:
@@ -269,7 +387,7 @@ class ReviewWorkspace(QWidget):
         self.replay_requested.emit(r.path)
 
     def add_folder(self, folder: str | Path) -> int:
-        """Index recording ``folder`` in the catalog (GUI thread: reads the manifest only)."""
+        """Index recording or scan ``folder`` in the catalog (GUI thread: reads the manifest only)."""
         from core.errors import InputError
 
         folder = Path(folder)
@@ -280,6 +398,16 @@ class ReviewWorkspace(QWidget):
             manifest = json.loads(m.read_text(encoding="utf-8"))
         except ValueError as exc:
             raise InputError(f"{m} is damaged ({exc}).") from exc
+        from core.io.scan_session import FORMAT as SCAN_FORMAT
+
+        if isinstance(manifest, dict) and manifest.get("format") == SCAN_FORMAT:
+            sid = Catalog(self.catalog_path).add(
+                "scan", folder, created=manifest.get("created"),
+                summary={"format": SCAN_FORMAT, "text": manifest.get("summary"), "source": manifest.get("source"),
+                         "frame": manifest.get("frame"), "points": (manifest.get("counts") or {}).get("points")})
+            self._select_after_refresh = str(folder.resolve())
+            self.refresh()
+            return sid
         sid = Catalog(self.catalog_path).add(
             "recording", folder, created=manifest.get("created"),
             summary={"source": manifest.get("source"), "frames": manifest.get("frame_count"),
@@ -288,7 +416,7 @@ class ReviewWorkspace(QWidget):
         return sid
 
     def _ask_add(self) -> None:
-        folder = QFileDialog.getExistingDirectory(self, "Choose a recording folder to add to the catalog")
+        folder = QFileDialog.getExistingDirectory(self, "Choose a recording or scan folder to add to the catalog")
         if folder:
             from core.errors import WeldscopeError
 

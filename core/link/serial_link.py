@@ -319,12 +319,21 @@ class SerialLink:
         while not self._stop.is_set():
             if self._ser is None and not self._open():
                 # disconnected: drop what arrives (never sent late), wait for the next attempt
+                n = 0
                 try:
-                    self._q.get(timeout=min(self.reconnect_s, 0.05))
-                    with self._lock:
-                        self._s.dropped_disconnected += 1
+                    while True:
+                        self._q.get_nowait()
+                        n += 1
                 except queue.Empty:
                     pass
+                try:
+                    self._q.get(timeout=min(self.reconnect_s, 0.05))
+                    n += 1
+                except queue.Empty:
+                    pass
+                if n:
+                    with self._lock:
+                        self._s.dropped_disconnected += n
                 continue
             now = time.perf_counter()
             wait = max(0.0, self._last_send_t + hb_period - now)

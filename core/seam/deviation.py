@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.camera import CameraModel, apply_T, invert_T
+from core.camera import CameraModel, invert_T
 
 
 # ----------------------------------------------------------------------------- scales

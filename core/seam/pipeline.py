@@ -134,6 +134,9 @@ class SeamPipeline:
         """
         gray = to_gray(image)
         if self.arc_roi is None:
+            self._arc_ref = []
+            self._last_roi2 = None
+            self.filter.reset()
             try:
                 self.arc_roi = locate_arc_roi(gray)
             except ValueError as exc:

@@ -13,7 +13,10 @@ stage uses the inliers as seeds:
    plus the seeds themselves, kept where the field is supported by seeds;
 3. each candidate is tracked from the left image into the pre-warped right image by pyramidal
    Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``) started at its predicted position, then tracked
-   back; pairs whose forward-backward error exceeds ``fb_max_px`` are dropped;
+   back; pairs whose forward-backward error exceeds ``fb_max_px`` are dropped. Both images are
+   band-passed first (I - Gaussian(I, ``highpass_sigma_px``)): the arc's glare halo and the
+   specular highlights add smooth, view-dependent brightness that would pull the tracker (and
+   with it the height) while the texture itself is the same in both views;
 4. the pipeline then checks every pair against the RANSAC model (epipolar distance) and the
    calibration (triangulation residual, height range) exactly as it checks the inliers.
 
@@ -39,6 +42,7 @@ class GuidedConfig:
     levels: int = 1
     fb_max_px: float = 0.25
     min_eig: float = 1e-3            #: LK's minimum eigenvalue of the gradient matrix (aperture problem)
+    highpass_sigma_px: float = 3.0   #: > 0: track band-passed images (I - blur(I)), immune to smooth glare gradients
     field_window_px: float = 20.0
     field_min_points: int = 6
     field_max_gap_px: float = 45.0
@@ -97,6 +101,9 @@ def guided_pairs(
     pts, is_seed, pred = pts[ok], is_seed[ok], pts[ok] + np.column_stack([px[ok], py[ok]])
     if len(pts) == 0:
         return empty
+    if cfg.highpass_sigma_px > 0:
+        grey_left = _highpass(grey_left, cfg.highpass_sigma_px)
+        grey_right_warped = _highpass(grey_right_warped, cfg.highpass_sigma_px)
     p0 = pts.astype(np.float32).reshape(-1, 1, 2)
     p1 = pred.astype(np.float32).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
@@ -114,3 +121,10 @@ def guided_pairs(
     # a track must stay near its prediction (the field is smooth; a jump is a wrong basin)
     good &= np.linalg.norm(fr - pred, axis=1) < 3.0 * cfg.win_px / 2
     return GuidedPairs(pts[good], fr[good], is_seed[good], fb[good], int(len(cand)))
+
+
+def _highpass(grey: np.ndarray, sigma: float) -> np.ndarray:
+    """128 + (I - Gaussian(I)) as uint8: removes the smooth brightness of glare halos, keeps texture."""
+    g = grey.astype(np.float32)
+    hp = g - cv2.GaussianBlur(g, (0, 0), sigma)
+    return np.clip(128.0 + 2.0 * hp, 0, 255).astype(np.uint8)

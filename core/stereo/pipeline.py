@@ -78,6 +78,8 @@ class PoolConfig:
     max_iterations: int = 1500          #: paper k' = 1500
     confidence: float = 0.99
     guided: bool = True                 #: guided refinement + densification (core.stereo.guided)
+    keep_unrefined: bool = True         #: keep inliers the guided stage could not refine
+    glare_dilate_px: int = 8            #: growth of the glare mask (features near glare are biased)
     guided_config: GuidedConfig = field(default_factory=GuidedConfig)
     max_residual_mm: float = 0.06       #: triangulation consistency gate
     height_range_mm: tuple[float, float] = (-4.0, 2.0)
@@ -150,7 +152,7 @@ class _Side:
 
 def _process_image(img: np.ndarray, cfg: PoolConfig, what: str) -> _Side:
     t0 = time.perf_counter()
-    pre = preprocess(img, what=what)
+    pre = preprocess(img, glare_dilate_px=cfg.glare_dilate_px, what=what)
     t1 = time.perf_counter()
     kp = detect(pre.grey, pre.feature_mask, pre.roi, cfg.detectors)
     t2 = time.perf_counter()
@@ -333,9 +335,10 @@ class PoolReconstructor:
                 from scipy.spatial import cKDTree
                 d, j = cKDTree(gl[gs]).query(seeds_l, distance_upper_bound=0.5) if gs.any() else (np.full(n_inl, np.inf), None)
                 refined = np.isfinite(d)
-            pl = np.concatenate([gl, seeds_l[~refined]])
-            pr = np.concatenate([gr, seeds_r[~refined]])
-            src = np.concatenate([np.where(gs, 0, 2), np.ones(int((~refined).sum()), int)])
+            keep_seed = ~refined if cfg.keep_unrefined else np.zeros(n_inl, bool)
+            pl = np.concatenate([gl, seeds_l[keep_seed]])
+            pr = np.concatenate([gr, seeds_r[keep_seed]])
+            src = np.concatenate([np.where(gs, 0, 2), np.ones(int(keep_seed.sum()), int)])
             st["guided"] = time.perf_counter() - t
         report(progress, 0.75, "triangulating")
         t = time.perf_counter()

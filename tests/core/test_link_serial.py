@@ -32,7 +32,7 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
     sent_log: list[tuple[int, int]] = []
     ctl = VirtualController(b, framing=framing, keep_seqs=True).start()
     link = SerialLink(a, framing=framing, queue_size=1024,
-                      safety=SafetyParams(max_rate_mm_s=1e6, max_offset_mm=10.0, max_age_s=5.0),
+                      safety=SafetyParams(max_rate_mm_s=1e6, max_offset_mm=10.0, max_age_s=5.0, heartbeat_hz=1.0),
                       on_event=lambda k, i: sent_log.append((i["type"], i["dy_um"])) if k == "sent" else None)
     try:
         link.start()
@@ -47,10 +47,10 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
         assert wait_for(lambda: ctl.stats().valid >= n, 30), ctl.stats()
         rate = n / (time.perf_counter() - t0)
         assert rate > 500, f"only {rate:.0f} frames/s through the pty"
-        link.stop()  # no more heartbeats: compare both ends at rest
-        s = link.stats()
-        assert wait_for(lambda: ctl.stats().frames >= s.sent, 5)
-        c = ctl.stats()
+        # compare both ends at rest: everything sent has arrived and been acknowledged
+        assert wait_for(lambda: ctl.stats().frames == link.stats().sent and link.stats().acks == link.stats().sent, 10), \
+            (link.stats(), ctl.stats(), ctl.acks_dropped)
+        s, c = link.stats(), ctl.stats()
         assert s.dropped_queue == 0
         assert c.crc_errors == 0 and c.bad_frames == 0
         assert c.lost == 0 and c.repeated == 0 and c.gaps == 0
@@ -59,7 +59,7 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
         offs = np.array([dy for typ, dy in sent_log if typ == 1])
         # the values sent are the values submitted (heartbeats aside), in micrometres
         assert np.array_equal(offs, np.round(values * 1000).astype(int))
-        assert s.acks >= n * 0.99  # the controller acknowledged (nearly) every frame by now
+        assert s.ack_status_errors == 0 and s.rx_crc_errors == 0  # the controller saw no error either
     finally:
         link.stop()
         ctl.stop()

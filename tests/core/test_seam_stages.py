@@ -40,15 +40,16 @@ def test_noise_type_identification(rng):
     assert identify_noise(_plate(rng)).kind == "none"
 
 
-def test_noise_identification_on_simulated_frames(scene):
+def test_noise_identification_on_simulated_frames():
+    scene = KtigScene(seed=11, salt_pepper_probability=0.5)
     kinds = {}
-    for i in range(60, 400, 13):
+    for i in range(80, 700, 31):
         f = scene.render(i)
         est = identify_noise(f.image, (440, 420, 400, 260))
         kinds.setdefault(f.meta["truth"]["noise"], []).append(est.kind)
+    assert len(kinds.get("gaussian", [])) >= 4 and len(kinds.get("salt_pepper", [])) >= 4
     assert all(k == "gaussian" for k in kinds["gaussian"])
-    if "salt_pepper" in kinds:
-        assert all(k == "salt_pepper" for k in kinds["salt_pepper"])
+    assert all(k == "salt_pepper" for k in kinds["salt_pepper"])
 
 
 def test_bilateral_denoises_and_keeps_the_edge(rng):

@@ -399,6 +399,11 @@ class SeamTrackingPage(QWidget):
     def _poll_link(self) -> None:
         if self.link is not None:
             self.link_panel.set_stats(self.link.stats())
+        if self.session is not None and not self.session.running:
+            err = self.session.error
+            self.stop_tracking()  # the source ended, or the session failed
+            if err is not None:
+                self.status.setText(f"Tracking stopped: {err}")
 
     def _paint(self) -> None:
         if self._latest is None or self._latest is self._last_shown:
