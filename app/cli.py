@@ -47,6 +47,11 @@ def main(argv: list[str] | None = None) -> int:
     except WeldscopeError as exc:
         print(f"weldscope {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:  # a path that cannot be read or written: say which, no traceback
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"weldscope {args.command}: error: {exc.strerror or exc}{where}. Check the path and its permissions.",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -475,7 +475,10 @@ class SourceRunner(QObject):
         self.opened.emit(name, fps)
         warnings = getattr(self.source, "warnings", None)
         if warnings:
-            self.context.status_message.emit(" ".join(warnings))
+            # a recovered recording: keep the warning on screen (banner) until dismissed
+            text = "Replay: " + " ".join(warnings)
+            self.context.status_message.emit(text)
+            self.context.source_error.emit(text)
 
     @Slot(int)
     def _on_frame_ready(self, generation: int) -> None:

@@ -94,7 +94,7 @@ def main(argv: list[str]) -> int:
     frames = [scene.render(int(i)) for i in np.linspace(0, 199, args.pairs).round()]
 
     stage_rows, acc_rows, dims_rows, t3_rows = [], [], [], []
-    walls, cpus, trac_abs, trac_rel, near_abs, near_rel = [], [], [], [], [], []
+    walls, cpus, trac_abs, trac_rel, near_abs, near_rel, near_own = [], [], [], [], [], [], []
     surf_p95, base_trac, rate_rows = [], [], []
     for f in frames:
         i = f.index
@@ -114,14 +114,19 @@ def main(argv: list[str]) -> int:
         T = np.asarray(tr["tracers_mm"], float).reshape(-1, 3)
         zs = res.surface.at(T[:, 0], T[:, 1])
         e = np.abs(zs - T[:, 2])
-        # the paper's protocol: heights of the 3 nearest matched points vs the tracer height
-        d = np.linalg.norm(res.xyz_mm[None, :, :2] - T[:, None, :2], axis=2)
+        # the paper's protocol: heights of the 3 nearest matched points (those the surface keeps,
+        # robust weight > 0.05) vs the tracer height
+        keep = res.surface.weight > 0.05
+        pts = res.xyz_mm[keep]
+        d = np.linalg.norm(pts[None, :, :2] - T[:, None, :2], axis=2)
         nn = np.argsort(d, axis=1)[:, :3]
-        en = np.abs(res.xyz_mm[nn, 2] - T[:, 2:3]).max(axis=1)
+        en = np.abs(pts[nn, 2] - T[:, 2:3]).max(axis=1)
+        own = np.abs(pts[nn, 2] - scene.height(pts[nn, 0], pts[nn, 1], i)).max(axis=1)   # their own error
         trac_abs += list(e)
         trac_rel += list(100 * e / np.abs(T[:, 2]))
         near_abs += list(en)
         near_rel += list(100 * en / np.abs(T[:, 2]))
+        near_own += list(own)
         S = res.surface
         X, Y = np.meshgrid(S.x_mm, S.y_mm)
         E = np.abs(S.z_mm - scene.height(X, Y, i))
@@ -191,7 +196,8 @@ def main(argv: list[str]) -> int:
           f"{np.isfinite(ta).sum()} tracers ({np.isnan(ta).sum()} without surface)   bar <= 0.05 mm and <= 4 %; "
           f"paper {PAPER_TRACER[0]} mm / {PAPER_TRACER[1]} %")
     print(f"paper protocol (3 nearest matched points): max |err| {np.nanmax(na):.4f} mm, max relative "
-          f"{np.nanmax(nr):.2f} %   (includes the true height change between tracer and neighbour)")
+          f"{np.nanmax(nr):.2f} %   (includes the true height change between tracer and neighbour; those "
+          f"points' own error against the truth at their own x, y: max {np.nanmax(near_own):.4f} mm)")
     bt = np.asarray(base_trac)
     if np.isfinite(bt).any():
         print(f"baseline without the guided stage: max |err| {np.nanmax(bt):.4f} mm "

@@ -22,8 +22,11 @@ def run(args) -> int:
     print(f"recording   {d['folder']}")
     print(f"source      {d['source']}   created {d['created']}")
     print(f"frames      {d['frames']}   duration {d['duration_s']:.2f} s   rate {d['fps'] or '-'} fps")
-    print(f"images      {img.get('width')}x{img.get('height')} px, {img.get('channels')} channel(s), {img.get('dtype')}"
-          + ("  (stereo pairs)" if d["stereo"] else ""))
+    if img:
+        print(f"images      {img.get('width')}x{img.get('height')} px, {img.get('channels')} channel(s), {img.get('dtype')}"
+              + ("  (stereo pairs)" if d["stereo"] else ""))
+    else:
+        print("images      none")
     if d["event_streams"]:
         print(f"events      {', '.join(d['event_streams'])}")
     print(f"closed      {'yes' if d['closed'] else 'no'}")

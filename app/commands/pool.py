@@ -12,6 +12,7 @@ stereo calibration file is accepted too.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -74,6 +75,8 @@ def run(args) -> int:
         f"centre_mm {' '.join(f'{v:.4f}' for v in res.surface.centre_mm)}"))
     if args.points_out:
         write_points_csv(args.points_out, res.xyz_mm)
+    for m in res.messages:
+        print(f"weldscope pool: warning: {m}", file=sys.stderr)
     summary = res.summary()
     summary["seconds"] = round(wall, 4)
     if args.json:

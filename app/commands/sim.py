@@ -30,6 +30,8 @@ def run(args) -> int:
         return 0
     if not args.out:
         raise InputError("--out DIR is required (a new folder for the recording)")
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames must be at least 1 (got {args.frames})")
     src = SimulatedSource(args.scene, realtime=False, seed=args.seed)
     n = args.frames
     if n is None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from calibration_targets.spec import ARUCO_DICTS, KINDS, TargetSpec, find_target, standard_targets
 from core.errors import InputError
@@ -69,6 +70,8 @@ def _handler(args: argparse.Namespace) -> int:
             for name, spec in targets.items():
                 print(f"{name:24s} {spec.label()}")
         return 0
+    if args.kind == "dot-matrix" or args.kind.startswith("dot_matrix") or _is_dot_matrix_file(args.kind):
+        return _dot_matrix(args)
     if args.kind in KINDS:
         spec = spec_from_args(args, kind=args.kind)
     else:
@@ -88,11 +91,38 @@ def _handler(args: argparse.Namespace) -> int:
     return 0
 
 
+def _is_dot_matrix_file(kind: str) -> bool:
+    p = Path(kind)
+    if p.suffix.lower() != ".json" or not p.exists():
+        return False
+    try:
+        return json.loads(p.read_text(encoding="utf-8")).get("kind") == "dot_matrix"
+    except (OSError, ValueError):
+        return False
+
+
+def _dot_matrix(args: argparse.Namespace) -> int:
+    """The preset-stereo dot-matrix target (1 mm pitch, red origin dot) by name or definition file."""
+    from calibration_targets.dot_matrix import find_dot_target, write_printable
+
+    target = find_dot_target(None if args.kind == "dot-matrix" else args.kind)
+    if not args.out:
+        raise InputError("Give the output file: --out FILE.pdf or --out FILE.svg.")
+    path = write_printable(target, args.out)
+    if args.json:
+        print(json.dumps({"out": str(path), "target": args.kind}, indent=2))
+    else:
+        print(f"wrote {path}: dot-matrix target '{args.kind}'")
+        print("Print at 100 % scale (no 'fit to page') and measure the 100 mm bar before use.")
+    return 0
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "target", help="Write a printable calibration target (PDF or SVG) at exact scale.",
         description="Write a printable calibration target (PDF or SVG) at exact scale, with a 100 mm scale bar. "
-                    "KIND is chessboard, charuco, circles, acircles, a standard target name, or 'list'.")
+                    "KIND is chessboard, charuco, circles, acircles, dot-matrix, a standard target name (e.g. "
+                    "dot_matrix_1mm), or 'list'.")
     p.add_argument("kind", metavar="KIND", help=f"{', '.join(KINDS)}, a standard target name, or 'list'")
     add_target_options(p, pattern_flag=False)
     p.add_argument("--out", help="output file (.pdf or .svg)")

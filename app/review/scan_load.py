@@ -135,7 +135,7 @@ def load_scan_view(folder: str | Path, catalog_path: str | Path | None = None, m
         else:
             try:
                 s = save_report(folder, rep, catalog=catalog_path)
-                notes.append("This scan had no report; it was analysed now and the report saved.")
+                notes.append("The stored report was missing or unreadable; the scan was analysed now and the report saved.")
             except (WeldscopeError, OSError) as exc:
                 s.s_best = np.asarray(rep["maps"]["s_best_px"], float)
                 s.report = {k: v for k, v in rep.items() if k != "maps"}

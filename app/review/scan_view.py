@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QHBoxLayout, QLabel, QPushButton, QSplitter,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QFrame, QHBoxLayout, QLabel, QPushButton,
+                               QScrollArea, QSplitter, QVBoxLayout, QWidget)
 
 from app.review.scan_load import ScanViewData, export_heightmap, load_scan_view, reanalyse
 from app.workers import run_task
@@ -71,24 +71,78 @@ class ScanView(QWidget):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(8, 8, 8, 6)
         lay.setSpacing(6)
+        head = QHBoxLayout()
         self.title = QLabel("Scan")
         self.title.setObjectName("panelTitle")
         self.title.setWordWrap(True)
-        lay.addWidget(self.title)
+        head.addWidget(self.title, 1)
+        self.x3p_button = QPushButton("Export X3P\u2026")
+        self.x3p_button.setToolTip("Save the height map as ISO 25178-72 X3P (MountainsMap, Gwyddion, surfalize)")
+        self.csv_button = QPushButton("Export CSV\u2026")
+        self.csv_button.setToolTip("Save the height map as CSV (heights in mm, one row per line, spacing in the header)")
+        head.addWidget(self.x3p_button)
+        head.addWidget(self.csv_button)
+        lay.addLayout(head)
         self.caption = QLabel("")
         self.caption.setObjectName("pageSubtitle")
         self.caption.setWordWrap(True)
         lay.addWidget(self.caption)
+        self.problems_label = QLabel("")
+        self.problems_label.setWordWrap(True)
+        self.problems_label.setStyleSheet("background: #4a3a12; color: #ffe08a; padding: 6px; border-radius: 4px;")
+        self.problems_label.hide()
+        lay.addWidget(self.problems_label)
 
-        bar = QHBoxLayout()
-        bar.setSpacing(6)
+        # left column: 3-D view over the height map image; right column: report over the segment plot
+        self.hsplit = QSplitter(Qt.Orientation.Horizontal)
+        left = QSplitter(Qt.Orientation.Vertical)
+        scene_col = QWidget()
+        sl = QVBoxLayout(scene_col)
+        sl.setContentsMargins(0, 0, 0, 0)
+        sl.setSpacing(4)
+        sbar = QHBoxLayout()
         self.colour_box = QComboBox()
-        self.colour_box.addItems(["Height", "Local coarseness (S_best)"])
-        self.colour_box.setToolTip("Colour of the 3-D view: height, or the DTC window size S_best of each point "
-                                   "(available once the scan is analysed)")
+        self.colour_box.addItems(["Height", "Coarseness S_best"])
+        self.colour_box.setToolTip("Colour of the 3-D view: height, or the local coarseness (DTC window size S_best "
+                                   "of each point, available once the scan is analysed)")
         self.zscale_box = QComboBox()
         self.zscale_box.addItems([z if z == "auto" else f"\u00d7{z}" for z in Z_SCALES])
         self.zscale_box.setToolTip("Height exaggeration of the 3-D view (auto: flat specimens get enough to see the relief)")
+        for w in (QLabel("Colour"), self.colour_box, QLabel("Heights"), self.zscale_box):
+            sbar.addWidget(w)
+        sbar.addStretch(1)
+        sl.addLayout(sbar)
+        self.scene_box = QWidget()
+        self.scene_layout = QVBoxLayout(self.scene_box)
+        self.scene_layout.setContentsMargins(0, 0, 0, 0)
+        self.scene_placeholder = QLabel("Loading\u2026")
+        self.scene_placeholder.setObjectName("placeholderText")
+        self.scene_placeholder.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.scene_layout.addWidget(self.scene_placeholder)
+        sl.addWidget(self.scene_box, 1)
+        left.addWidget(scene_col)
+        mapbox = QWidget()
+        ml = QVBoxLayout(mapbox)
+        ml.setContentsMargins(0, 0, 0, 0)
+        ml.setSpacing(2)
+        self.map_caption = QLabel("Height map")
+        self.map_caption.setObjectName("pageSubtitle")
+        self.map_caption.setWordWrap(True)
+        ml.addWidget(self.map_caption)
+        self.map_view = ImageView(placeholder="No height map")
+        self.map_view.setMinimumHeight(90)
+        ml.addWidget(self.map_view, 1)
+        left.addWidget(mapbox)
+        left.setStretchFactor(0, 3)
+        left.setStretchFactor(1, 2)
+        self.hsplit.addWidget(left)
+
+        right = QSplitter(Qt.Orientation.Vertical)
+        rep_col = QWidget()
+        rl = QVBoxLayout(rep_col)
+        rl.setContentsMargins(0, 0, 0, 0)
+        rl.setSpacing(4)
+        rbar = QHBoxLayout()
         self.cutoff_spin = QDoubleSpinBox()
         self.cutoff_spin.setRange(0.08, 25.0)
         self.cutoff_spin.setDecimals(2)
@@ -98,58 +152,32 @@ class ScanView(QWidget):
         self.cutoff_spin.setToolTip("Gaussian cut-off wavelength of the roughness datum (ISO 25178: 0.8 mm usual; "
                                     "grades need the grading file's cut-off)")
         self.reanalyse_button = QPushButton("Re-analyse")
-        self.reanalyse_button.setToolTip("Analyse the height map again with this cut-off and save the report")
-        self.x3p_button = QPushButton("Export X3P\u2026")
-        self.csv_button = QPushButton("Export CSV\u2026")
-        for w in (QLabel("Colour"), self.colour_box, QLabel("Heights"), self.zscale_box):
-            bar.addWidget(w)
-        bar.addSpacing(10)
+        self.reanalyse_button.setToolTip("Analyse the height map again with this cut-off and save the report in the scan")
         for w in (QLabel("Cut-off"), self.cutoff_spin, self.reanalyse_button):
-            bar.addWidget(w)
-        bar.addStretch(1)
-        bar.addWidget(self.x3p_button)
-        bar.addWidget(self.csv_button)
-        lay.addLayout(bar)
-        self.problems_label = QLabel("")
-        self.problems_label.setWordWrap(True)
-        self.problems_label.setStyleSheet("background: #4a3a12; color: #ffe08a; padding: 6px; border-radius: 4px;")
-        self.problems_label.hide()
-        lay.addWidget(self.problems_label)
-
-        self.vsplit = QSplitter(Qt.Orientation.Vertical)
-        top = QSplitter(Qt.Orientation.Horizontal)
-        self.scene_box = QWidget()
-        self.scene_layout = QVBoxLayout(self.scene_box)
-        self.scene_layout.setContentsMargins(0, 0, 0, 0)
-        self.scene_placeholder = QLabel("Loading\u2026")
-        self.scene_placeholder.setObjectName("placeholderText")
-        self.scene_placeholder.setAlignment(Qt.AlignmentFlag.AlignCenter)
-        self.scene_layout.addWidget(self.scene_placeholder)
-        top.addWidget(self.scene_box)
+            rbar.addWidget(w)
+        rbar.addStretch(1)
+        rl.addLayout(rbar)
         self.report = ScanReport()
-        top.addWidget(self.report)
-        top.setStretchFactor(0, 3)
-        top.setStretchFactor(1, 2)
-        self.top_split = top
-        self.vsplit.addWidget(top)
-        mapbox = QWidget()
-        ml = QVBoxLayout(mapbox)
-        ml.setContentsMargins(0, 0, 0, 0)
-        ml.setSpacing(2)
-        self.map_caption = QLabel("Height map")
-        self.map_caption.setObjectName("pageSubtitle")
-        ml.addWidget(self.map_caption)
-        self.map_view = ImageView(placeholder="No height map")
-        self.map_view.setMinimumHeight(90)
-        ml.addWidget(self.map_view, 1)
-        self.vsplit.addWidget(mapbox)
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QFrame.Shape.NoFrame)
+        scroll.setWidget(self.report)          # never squeezed below its text: scrolls instead
+        rl.addWidget(scroll, 1)
+        right.addWidget(rep_col)
         self.plot = SegmentPlot()
         self.plot.setMinimumHeight(160)
-        self.vsplit.addWidget(self.plot)
-        self.vsplit.setStretchFactor(0, 5)
-        self.vsplit.setStretchFactor(1, 2)
-        self.vsplit.setStretchFactor(2, 3)
-        lay.addWidget(self.vsplit, 1)
+        self.plot.legend.setWordWrap(True)      # its one-line legend would otherwise set the page's minimum width
+        right.addWidget(self.plot)
+        right.setStretchFactor(0, 1)
+        right.setStretchFactor(1, 1)
+        right.setCollapsible(0, False)
+        right.setCollapsible(1, False)
+        self.right_split = right
+        self._sized = False
+        self.hsplit.addWidget(right)
+        self.hsplit.setStretchFactor(0, 11)
+        self.hsplit.setStretchFactor(1, 9)
+        lay.addWidget(self.hsplit, 1)
         self.legend = QLabel("")
         self.legend.setObjectName("pageSubtitle")
         self.legend.setWordWrap(True)
@@ -254,6 +282,12 @@ class ScanView(QWidget):
         self._draw_scene(refit=True)
         self.status.setText("")
         self._update_buttons()
+        if not self._sized:          # the report gets the height its text needs, the plot the rest
+            total = sum(self.right_split.sizes())
+            if total > 200:
+                want = min(self.report.sizeHint().height() + 44, int(0.6 * total))
+                self.right_split.setSizes([want, total - want])
+                self._sized = True
 
     def _fill_plot(self, report: dict | None) -> None:
         self.plot.clear()
@@ -269,6 +303,14 @@ class ScanView(QWidget):
             dt = seg.get("dtc")
             self.plot.add_segment(float(seg["y0_mm"]), float(seg["y1_mm"]), nan if sa is None else float(sa),
                                   nan if dt is None else float(dt), seg.get("grade"))
+        # from zero, so small differences between segments do not look like large ones
+        sa = self.plot.values("sa")
+        dt = np.concatenate([self.plot.values("dtc"),
+                             [t for t in (g.get("thresholds") or []) if t is not None] if g.get("applied") else []])
+        for p, v in ((self.plot.p_sa, sa), (self.plot.p_dtc, dt)):
+            v = v[np.isfinite(v)] if len(v) else v
+            if len(v):
+                p.setYRange(0.0, float(v.max()) * 1.12 or 1.0, padding=0)
 
     def _show_map(self, data: ScanViewData) -> None:
         hm = data.session.heightmap
@@ -279,11 +321,10 @@ class ScanView(QWidget):
         self.map_view.set_image(data.image_bgr)
         lo, hi = data.height_range_mm or (float("nan"), float("nan"))
         ny, nx = hm.shape
-        rep = "" if data.session.repaired_mask is None else f", red = repaired ({int(data.session.repaired_mask.sum())} cells)"
+        rep = "" if data.session.repaired_mask is None else " \u00b7 red = repaired"
         self.map_caption.setText(
-            f"Height map, weld left \u2192 right: {ny} \u00d7 {nx} points at {hm.dy_mm:g} \u00d7 {hm.dx_mm:g} mm "
-            f"({(ny - 1) * hm.dy_mm:.1f} \u00d7 {(nx - 1) * hm.dx_mm:.1f} mm); colour {lo:.3f} \u2026 {hi:.3f} mm{rep}, "
-            f"dark grey = not measured")
+            f"Height map, weld left \u2192 right \u00b7 {ny} \u00d7 {nx} points, {hm.dy_mm:g} \u00d7 {hm.dx_mm:g} mm "
+            f"\u00b7 colour {lo:.3f} \u2026 {hi:.3f} mm{rep} \u00b7 dark grey = not measured")
 
     def _ensure_scene(self):
         if self.scene is None:

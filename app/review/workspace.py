@@ -81,6 +81,8 @@ class ReviewWorkspace(QWidget):
         self.details: dict[str, Any] | None = None
         self._detail_request = 0
         self._tasks: list[Any] = []
+        self._select_after_refresh: str | None = None
+        self._compact = False
 
         root = QVBoxLayout(self)
         root.setContentsMargins(0, 0, 0, 0)
@@ -170,6 +172,13 @@ class ReviewWorkspace(QWidget):
         self._update_buttons()
         self.refresh()
 
+    def showEvent(self, event) -> None:  # noqa: N802 - Qt API
+        """Coming back to Review lists what was saved meanwhile (e.g. a scan saved in Inspect)."""
+        super().showEvent(event)
+        if getattr(self, "_shown_once", False):
+            self.refresh()
+        self._shown_once = True
+
     # ---------------------------------------------------------------- paths
     @property
     def recordings_dir(self) -> Path:
@@ -198,7 +207,7 @@ class ReviewWorkspace(QWidget):
         for r, s in enumerate(self.rows):
             dur = f"{s.duration_s:.1f} s" if s.duration_s is not None else ""
             vals = [_fmt_created(s.created), s.name, s.kind, "" if s.frames is None else str(s.frames), dur,
-                    _fmt_source(s.source), s.summary_text, s.status]
+                    _fmt_source(s.source), self._summary_cell(s), s.status]
             for c, v in enumerate(vals):
                 item = QTableWidgetItem(v)
                 item.setToolTip(s.path if c != 5 else f"{s.source}\n{s.path}")
@@ -296,16 +305,41 @@ class ReviewWorkspace(QWidget):
         view = self._ensure_scan_view()
         if self.detail_stack.currentWidget() is not view:
             self.detail_stack.setCurrentWidget(view)
-            total = max(sum(self.split.sizes()), 1000)
-            self.split.setSizes([int(total * 0.36), total - int(total * 0.36)])
+            self._set_compact_list(True)
         if view.folder != r.path or view.data is None:
             view.open(r.path)
 
     def _show_recording_panel(self) -> None:
         if self.detail_stack.currentWidget() is not self.recording_panel:
             self.detail_stack.setCurrentWidget(self.recording_panel)
-            total = max(sum(self.split.sizes()), 1000)
-            self.split.setSizes([int(total * 0.6), total - int(total * 0.6)])
+            self._set_compact_list(False)
+
+    def _summary_cell(self, s: SessionRow) -> str:
+        """The Summary column: a scan's one line; in the compact list (Kind, Frames, Duration hidden)
+        recordings say what they are there."""
+        if s.summary_text or not self._compact or s.kind != "recording":
+            return s.summary_text
+        bits = ["recording"]
+        if s.frames is not None:
+            bits.append(f"{s.frames} frames")
+        if s.duration_s is not None:
+            bits.append(f"{s.duration_s:.1f} s")
+        return ", ".join(bits)
+
+    def _set_compact_list(self, compact: bool) -> None:
+        """A scan needs the room: the list keeps Name, Summary and Status (the rest is in the scan's
+        caption and the tooltips) and ~36 % of the width."""
+        self._compact = compact
+        for name in ("Created", "Kind", "Frames", "Duration", "Source"):
+            self.table.setColumnHidden(COLUMNS.index(name), compact)
+        col = COLUMNS.index("Summary")
+        for i, r in enumerate(self.rows):
+            item = self.table.item(i, col)
+            if item is not None:
+                item.setText(self._summary_cell(r))
+        total = max(sum(self.split.sizes()), 1000)
+        left = int(total * (0.36 if compact else 0.6))
+        self.split.setSizes([left, total - left])
 
     def import_heightmap(self, path: str | Path, spacing_mm: float | None = None, cutoff_mm: float = 0.8) -> None:
         """Import a height-map file as a new scan session under ``<data_dir>/scans`` (worker); the list

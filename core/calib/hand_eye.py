@@ -35,7 +35,9 @@ The result holds every method's candidate side by side and names the best (lowes
 """
 from __future__ import annotations
 
+import contextlib
 import math
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -64,6 +66,17 @@ ORTHONORMAL_TOL = 1e-6
 #: A result whose score (residuals in units of the expected noise) exceeds this is not to be
 #: trusted: wrong pose convention, degrees/radians, images not matching their poses.
 ACCEPT_SCORE = 10.0
+#: Default tolerance on the estimated (1-sigma, RMS over the axes) uncertainty of X: a result
+#: whose position is less certain than this (mm) or whose orientation is less certain than this
+#: (deg) is not acceptable (the pose set is too weak). See ``Uncertainty``.
+MAX_UNCERTAINTY_MM = 0.3
+MAX_UNCERTAINTY_DEG = 0.05
+#: The robot's positions and the camera's view of the board must agree in scale to this fraction
+#: (a factor 1000 = metres, 25.4 = inches, or a wrong board square size). See ``position_scale``.
+SCALE_TOL = 0.05
+#: An initialiser whose score is above ACCEPT_SCORE and this many times the best initialiser's
+#: is marked failed (kept in the table with its residuals, never used).
+FAR_OFF_FACTOR = 3.0
 
 
 # --------------------------------------------------------------------------- data
@@ -118,6 +131,28 @@ class Residuals:
 
 
 @dataclass
+class Uncertainty:
+    """Estimated 1-sigma uncertainty of X (``T_flange_cam`` or ``T_base_cam``) from the refinement.
+
+    From the Gauss-Newton covariance (J^T J)^-1 of the joint problem at the solution (image and
+    robot-pose noise as modelled), marginalised over Y and the pose corrections, and inflated by
+    score^2 when the residuals exceed the noise model. ``sigma_mm``: per axis of the translation
+    (mm, in the flange frame for eye-in-hand / base frame for eye-to-hand); ``sigma_deg``: per axis
+    of a small rotation of the camera (deg, same frame). ``position_mm`` / ``rotation_deg``: RMS
+    radius (sqrt of the trace), i.e. the expected size of the error vector.
+    """
+
+    sigma_mm: np.ndarray
+    sigma_deg: np.ndarray
+    position_mm: float
+    rotation_deg: float
+
+    def to_dict(self) -> dict:
+        return {"sigma_mm": [float(v) for v in self.sigma_mm], "sigma_deg": [float(v) for v in self.sigma_deg],
+                "position_mm": float(self.position_mm), "rotation_deg": float(self.rotation_deg)}
+
+
+@dataclass
 class Candidate:
     """One method's answer (OpenCV initialiser or the refinement).
 
@@ -153,6 +188,12 @@ class HandEyeResult:
     pose_sigma_mm: float = float("nan")
     pose_sigma_deg: float = float("nan")
     notes: list[str] = field(default_factory=list)
+    #: estimated uncertainty of X (None when it could not be computed: the result is then not acceptable)
+    uncertainty: Uncertainty | None = None
+    #: why the result must not be used (empty = acceptable): residuals far above the noise, X too uncertain
+    problems: list[str] = field(default_factory=list)
+    #: robot translation / camera-seen translation (1 = units agree; see ``position_scale``)
+    position_scale: float = float("nan")
 
     @property
     def T_flange_cam(self) -> np.ndarray:
@@ -181,8 +222,9 @@ class HandEyeResult:
 
     @property
     def acceptable(self) -> bool:
-        """False when the residuals are far above the noise (see ACCEPT_SCORE): do not save it."""
-        return bool(np.isfinite(self.residuals.score) and self.residuals.score <= ACCEPT_SCORE)
+        """False when the result must not be saved: residuals far above the noise (ACCEPT_SCORE) or X
+        more uncertain than the tolerance; ``problems`` says why."""
+        return not self.problems
 
     def candidate(self, method: str) -> Candidate | None:
         return next((c for c in self.candidates if c.method == method), None)
@@ -284,6 +326,31 @@ def _residuals(
     )
 
 
+@contextlib.contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's own log lines (e.g. "[ERROR:0@...] calibrateHandEyeTsai ... failed!") for a call;
+    failures are reported in our words instead."""
+    try:
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    except AttributeError:  # a build without the logging utilities
+        yield
+        return
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
+def _cv_reason(exc: Exception) -> str:
+    """The short reason of an OpenCV error, without source paths ("Iterations do not converge")."""
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unknown error"
+    m = re.search(r"error: \(-?\d+:([^)]*)\)\s*(.*)", text)
+    if m:
+        text = (m.group(1).strip() + (": " + m.group(2).strip() if m.group(2).strip() else "")).strip()
+    return text[:100]
+
+
 def _opencv_candidate(name: str, flag: int, G: list[np.ndarray], T_cb: list[np.ndarray]) -> tuple[np.ndarray | None, str]:
     """Run one OpenCV method; returns (X or None, note)."""
     R_g = [np.ascontiguousarray(g[:3, :3]) for g in G]
@@ -291,9 +358,10 @@ def _opencv_candidate(name: str, flag: int, G: list[np.ndarray], T_cb: list[np.n
     R_c = [np.ascontiguousarray(c[:3, :3]) for c in T_cb]
     t_c = [np.ascontiguousarray(c[:3, 3].reshape(3, 1)) for c in T_cb]
     try:
-        R, t = cv2.calibrateHandEye(R_g, t_g, R_c, t_c, method=flag)
+        with _quiet_opencv():
+            R, t = cv2.calibrateHandEye(R_g, t_g, R_c, t_c, method=flag)
     except cv2.error as exc:
-        return None, f"{name}: OpenCV failed ({str(exc).strip().splitlines()[-1][:120]}); discarded."
+        return None, f"{name}: OpenCV's method failed on this pose set ({_cv_reason(exc)}); discarded."
     R = np.asarray(R, float)
     t = np.asarray(t, float).reshape(-1)
     if R.shape != (3, 3) or t.size != 3 or not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
@@ -575,6 +643,88 @@ def estimate_image_sigma(views: list[BoardView], pnp_rms_px: list[float], floor_
     return max(floor_px, math.sqrt(float(np.sum(n * rms**2)) / max(1.0, dof)))
 
 
+def position_scale(G: list[np.ndarray], T_cb: list[np.ndarray], R_X: np.ndarray) -> tuple[float, float]:
+    """Scale between the robot's translations and the board translations the camera saw.
+
+    With the rotation of X known (it follows from the rotations alone, so unit errors in the
+    positions do not affect it), the translation part of ``G_i X T_cam_board_i = Y`` is linear in
+    t_X, t_Y and a common scale s of the robot translations:
+    ``R_Gi t_X - t_Y + s t_Gi = -R_Gi R_X t_cbi``. Solved by least squares; returns
+    (s, 1-sigma of s). s = 1 when the robot positions are in mm and the board's square size is
+    right; s ~ 1000 means the positions are in metres, 25.4 inches, 10 cm. NaN when s is not
+    observable (the robot did not translate).
+    """
+    n = len(G)
+    A = np.zeros((3 * n, 7))
+    b = np.zeros(3 * n)
+    for i, (g, c) in enumerate(zip(G, T_cb)):
+        A[3 * i:3 * i + 3, 0:3] = g[:3, :3]
+        A[3 * i:3 * i + 3, 3:6] = -np.eye(3)
+        A[3 * i:3 * i + 3, 6] = g[:3, 3]
+        b[3 * i:3 * i + 3] = -g[:3, :3] @ R_X @ c[:3, 3]
+    # Column scaling: the robot translations are ~1000 mm, the others unit rotations.
+    w = np.maximum(np.linalg.norm(A, axis=0), 1e-12)
+    An = A / w
+    x, *_ = np.linalg.lstsq(An, b, rcond=None)
+    dof = 3 * n - 7
+    sv = np.linalg.svd(An, compute_uv=False)
+    if dof <= 0 or sv[-1] < 1e-9 * sv[0]:
+        return float("nan"), float("nan")
+    r = An @ x - b
+    var = float(r @ r) / dof
+    cov = var * np.linalg.inv(An.T @ An)
+    return float(x[6] / w[6]), float(math.sqrt(max(0.0, cov[6, 6])) / w[6])
+
+
+def _scale_problem(s: float, s_sigma: float) -> str:
+    """Technician's text for a scale mismatch (empty when the units agree)."""
+    if not np.isfinite(s) or abs(s - 1.0) <= max(SCALE_TOL, 4.0 * s_sigma if np.isfinite(s_sigma) else 0.0):
+        return ""
+    if s <= 0:
+        return ("The robot's movements and what the camera saw do not match at all (they point in opposite "
+                "directions): check the pose format and that each image belongs to the pose on its row.")
+    cases = ((1000.0, "the robot positions look like metres: x, y, z must be in mm (multiply them by 1000)"),
+             (100.0, "the robot positions look like decimetres: x, y, z must be in mm"),
+             (10.0, "the robot positions look like centimetres: x, y, z must be in mm (multiply them by 10)"),
+             (25.4, "the robot positions look like inches: x, y, z must be in mm (multiply them by 25.4)"),
+             (0.001, "the robot positions look like micrometres: x, y, z must be in mm (divide them by 1000)"))
+    what = next((t for f, t in cases if abs(s / f - 1.0) < 0.1), "")
+    head = (f"The robot moved {1 / s:.4g} times the distance the camera saw the board move (positions and "
+            f"board disagree in scale by {s:.4g}x, allowed {SCALE_TOL * 100:.0f} %)")
+    if what:
+        return f"{head}: {what}."
+    return (f"{head}. Check that x, y, z are in mm and that the board chosen (--target / Board) has the "
+            "square size of the board in the cell.")
+
+
+def estimate_uncertainty(problem: "_Problem", X: np.ndarray, Y: np.ndarray, deltas: np.ndarray,
+                         score: float) -> Uncertainty | None:
+    """1-sigma uncertainty of X at the refined solution (see ``Uncertainty``); None if singular."""
+    z6 = np.zeros(6)
+    _, J = problem._assemble(X, Y, z6, z6, deltas, True)
+    H = J.T @ J
+    try:
+        # Marginal covariance of X = the 6x6 top-left block of H^-1.
+        E = np.zeros((H.shape[0], 6))
+        E[:6, :6] = np.eye(6)
+        C = np.linalg.solve(H, E)[:6, :6]
+    except np.linalg.LinAlgError:
+        return None
+    C = 0.5 * (C + C.T) * max(1.0, float(score) ** 2 if np.isfinite(score) else 1.0)
+    ev = np.linalg.eigvalsh(C)
+    if not np.all(np.isfinite(C)) or ev.min() < -1e-12 * max(1.0, ev.max()):
+        return None
+    R = X[:3, :3]
+    C_rot = R @ C[:3, :3] @ R.T  # local rotation (camera frame) -> the frame of the translation
+    C_t = C[3:6, 3:6]
+    return Uncertainty(
+        sigma_mm=np.sqrt(np.maximum(0.0, np.diag(C_t))),
+        sigma_deg=np.degrees(np.sqrt(np.maximum(0.0, np.diag(C_rot)))),
+        position_mm=float(math.sqrt(max(0.0, np.trace(C_t)))),
+        rotation_deg=float(math.degrees(math.sqrt(max(0.0, np.trace(C_rot))))),
+    )
+
+
 # --------------------------------------------------------------------------- main entry
 def _score(problem: _Problem, X: np.ndarray, Y: np.ndarray, deltas: np.ndarray | None = None, cost: float | None = None) -> tuple[float, float, float]:
     """(score, pose_rms_mm, pose_rms_deg) of a candidate; solves the pose corrections if not given."""
@@ -595,6 +745,8 @@ def calibrate_hand_eye(
     image_sigma_px: float | None = None,
     check_poses: bool = True,
     progress: Progress | None = None,
+    max_uncertainty_mm: float = MAX_UNCERTAINTY_MM,
+    max_uncertainty_deg: float = MAX_UNCERTAINTY_DEG,
 ) -> HandEyeResult:
     """Hand-eye calibration from robot flange poses and board views taken at them.
 
@@ -607,14 +759,20 @@ def calibrate_hand_eye(
         pose_sigma_mm / pose_sigma_deg: the controller's pose noise (per axis), which the joint
             refinement weighs against the image noise; 0 gives plain reprojection refinement.
         image_sigma_px: corner noise per coordinate; None estimates it from the PnP fits.
-        check_poses: refuse degenerate pose sets (leave True except in tests of the guard).
+        check_poses: refuse degenerate pose sets and robot positions whose scale disagrees with
+            the board's (metres, inches; leave True except in tests of the guards).
         progress: optional progress/cancel.
+        max_uncertainty_mm / max_uncertainty_deg: tolerance on the estimated 1-sigma uncertainty
+            of X (``Uncertainty.position_mm`` / ``rotation_deg``); above it the result is not
+            acceptable (``problems`` says so).
 
     Returns:
-        HandEyeResult with the chosen X, Y and every candidate side by side.
+        HandEyeResult with the chosen X, Y, every candidate side by side, the uncertainty of X and
+        the ``problems`` (empty when acceptable).
 
     Raises:
-        InputError for mismatched inputs, CalibrationError for degenerate poses or no usable method.
+        InputError for mismatched inputs, CalibrationError for degenerate poses, robot positions in
+        the wrong unit, or no usable method.
     """
     if setup not in SETUPS:
         raise InputError(f"Unknown hand-eye setup '{setup}'; use eye-in-hand or eye-to-hand.")
@@ -629,7 +787,7 @@ def calibrate_hand_eye(
                 "Check the pose format and the angle units (degrees)."
             )
     notes: list[str] = []
-    div = pose_diversity.assess(Tb)
+    div = pose_diversity.assess(Tb, setup=setup)
     if check_poses and div.degenerate:
         raise CalibrationError("The pose set cannot give a reliable hand-eye calibration. " + div.message())
     if len(views) < 3:
@@ -671,6 +829,17 @@ def calibrate_hand_eye(
         report(progress, 0.1 + 0.4 * (k + 1) / max(1, len(methods)), f"{name} done")
 
     good = [c for c in cands if c.ok]
+    if good:
+        # A method whose residuals are far off the others' (e.g. Daniilidis near a 180 deg motion,
+        # Andreff's translation) is marked failed: it stays in the table but is never used.
+        best_score = min(c.residuals.score for c in good)
+        for c in good:
+            if c.residuals.score > ACCEPT_SCORE and c.residuals.score > FAR_OFF_FACTOR * best_score:
+                c.ok = False
+                c.note = (f"{c.method}: residuals {c.residuals.score / best_score:.0f}x those of the best method "
+                          f"(score {c.residuals.score:.0f}); marked failed, not used.")
+                notes.append(c.note)
+        good = [c for c in cands if c.ok]
     if not good:
         raise CalibrationError(
             "No hand-eye method gave a usable result. " + " ".join(notes) +
@@ -678,6 +847,10 @@ def calibrate_hand_eye(
             "and that each image belongs to the pose on its row."
         )
     start = min(good, key=lambda c: c.residuals.score)
+    scale, scale_sigma = position_scale(G, T_cb, start.T_X[:3, :3])
+    scale_text = _scale_problem(scale, scale_sigma)
+    if scale_text and check_poses:
+        raise CalibrationError("Nothing was computed: " + scale_text)
     report(progress, 0.55, f"Refining from {start.method}")
     t0 = time.perf_counter()
     X, Y, deltas, opt = problem.refine(start.T_X, start.T_Y)
@@ -691,6 +864,27 @@ def calibrate_hand_eye(
     cands.append(refined)
     report(progress, 0.95, "Residuals")
     best = min((c for c in cands if c.ok), key=lambda c: c.residuals.score)
+    problems: list[str] = []
+    d_best = deltas if best is refined else problem.solve_deltas(best.T_X, best.T_Y)[0]
+    unc = estimate_uncertainty(problem, best.T_X, best.T_Y, d_best, best.residuals.score)
+    if scale_text:
+        problems.append(scale_text)
+    if not (np.isfinite(best.residuals.score) and best.residuals.score <= ACCEPT_SCORE):
+        problems.append(
+            f"The residuals are {best.residuals.score:.0f}x what the image and robot noise explain (allowed "
+            f"{ACCEPT_SCORE:.0f}x): check the pose format, that angles are in degrees and that each image belongs "
+            "to its pose.")
+    name_x = "T_flange_cam" if setup == "eye-in-hand" else "T_base_cam"
+    if unc is None:
+        problems.append(f"The uncertainty of {name_x} could not be estimated (the pose set does not determine it), "
+                        "so it cannot be trusted. Add poses with rotations about different tool axes.")
+    elif unc.position_mm > max_uncertainty_mm or unc.rotation_deg > max_uncertainty_deg:
+        more = " ".join(div.hints[:2]) or ("Add poses with larger rotations (30 deg or more) about the tool X, Y and "
+                                           "Z axes.")
+        problems.append(
+            f"The pose set leaves {name_x} too uncertain: +-{unc.position_mm:.2f} mm / +-{unc.rotation_deg:.3f} deg "
+            f"(1 sigma) where at most {max_uncertainty_mm:.2f} mm / {max_uncertainty_deg:.3f} deg is accepted. "
+            f"Rotate more between poses and add poses. {more}".strip())
     if best.residuals.score > ACCEPT_SCORE / 2:
         notes.append(
             f"The residuals are {best.residuals.score:.1f}x what the image and robot noise explain "
@@ -716,4 +910,7 @@ def calibrate_hand_eye(
         pose_sigma_mm=pose_sigma_mm,
         pose_sigma_deg=pose_sigma_deg,
         notes=notes,
+        uncertainty=unc,
+        problems=problems,
+        position_scale=scale,
     )

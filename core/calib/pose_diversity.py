@@ -28,8 +28,10 @@ import numpy as np
 #: Refuse below this many poses; recommend at least RECOMMENDED_POSES.
 MIN_POSES = 5
 RECOMMENDED_POSES = 10
-#: Refuse when the largest rotation between any two poses is below this (deg).
-MIN_ROTATION_DEG = 5.0
+#: Refuse when the largest rotation between any two poses is below this (deg). The position error
+#: of the result grows like (pose noise) / (rotation): with the largest rotation under 20 deg a
+#: 0.1 mm / 0.02 deg robot gives about 1 mm (QA set "weak2": 19.9 deg -> 1.08 mm).
+MIN_ROTATION_DEG = 20.0
 #: Each tool axis should see at least this much rotation (deg) for a well-conditioned solve.
 TARGET_AXIS_RANGE_DEG = 20.0
 #: Refuse when the relative-rotation axes deviate from one direction by less than this RMS (deg).
@@ -38,6 +40,13 @@ MIN_AXIS_SPREAD_DEG = 4.0
 TARGET_AXIS_SPREAD_DEG = 30.0
 #: Pairs rotating less than this (deg) are too small to define an axis and are ignored.
 _AXIS_MIN_ANGLE_DEG = 2.0
+#: Eye-in-hand: when the tool turned by MIN_ROTATION_DEG or more but the flange positions all lie
+#: within this distance (mm) of each other, the positions are not in mm (metres?). A camera that
+#: keeps a fixed board in view while turning 20 deg must travel tens of mm.
+MIN_TRAVEL_MM = 5.0
+#: The standard plan keeps every pair of requested moves below this angle (deg): OpenCV's
+#: Daniilidis method fails at 180 deg motions.
+MAX_PLAN_PAIR_DEG = 160.0
 
 AXIS_NAMES = ("X", "Y", "Z")
 
@@ -58,6 +67,7 @@ class PoseDiversity:
     problems: list[str] = field(default_factory=list)  #: why it is degenerate (refusal text)
     hints: list[str] = field(default_factory=list)  #: what to add next, most important first
     pair_angles_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    max_travel_mm: float = 0.0  #: largest distance between two flange positions (mm)
 
     @property
     def ok(self) -> bool:
@@ -85,6 +95,7 @@ class PoseDiversity:
             "axis_spread_deg": self.axis_spread_deg,
             "axis_range_deg": [float(x) for x in self.axis_range_deg],
             "translation_spread_mm": self.translation_spread_mm,
+            "max_travel_mm": self.max_travel_mm,
             "score": self.score,
             "degenerate": self.degenerate,
             "problems": list(self.problems),
@@ -115,8 +126,12 @@ def relative_rotvecs(R_list: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rv, np.column_stack([ii, jj])
 
 
-def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
-    """Measure the diversity of flange poses ``T_base_flange`` (4x4, mm) and say what is missing."""
+def assess(T_base_flange: "list[np.ndarray] | np.ndarray", setup: str = "eye-in-hand") -> PoseDiversity:
+    """Measure the diversity of flange poses ``T_base_flange`` (4x4, mm) and say what is missing.
+
+    ``setup`` "eye-in-hand" (camera on the flange, board fixed) also refuses flange positions that
+    barely move while the tool turns (positions not in mm); for "eye-to-hand" that is only a hint.
+    """
     T = np.asarray(T_base_flange, float).reshape(-1, 4, 4)
     n = len(T)
     problems: list[str] = []
@@ -144,6 +159,7 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
 
     pos = T[:, :3, 3]
     tspread = float(np.sqrt(((pos - pos.mean(axis=0)) ** 2).sum(axis=1).mean())) if n else 0.0
+    travel = float(np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2).max()) if n >= 2 else 0.0
 
     missing_axes = [k for k in range(3) if axis_range[k] < TARGET_AXIS_RANGE_DEG]
     move_texts = [f"rotate about {_axis_phrase(k)} by {TARGET_AXIS_RANGE_DEG:.0f} deg or more" for k in missing_axes]
@@ -155,8 +171,9 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
         )
     if n >= 2 and max_ang < MIN_ROTATION_DEG:
         problems.append(
-            f"Too little rotation: the poses differ by at most {max_ang:.1f} deg. "
-            f"Rotate the tool by {TARGET_AXIS_RANGE_DEG:.0f} deg or more between poses, about at least two different axes."
+            f"Too little rotation: the poses differ by at most {max_ang:.1f} deg; at least {MIN_ROTATION_DEG:.0f} deg is "
+            f"needed (30 deg or more recommended). Rotate the tool by 30 deg or more between poses, about at least two "
+            "different axes."
         )
     elif n >= 3 and max_ang >= MIN_ROTATION_DEG and spread < MIN_AXIS_SPREAD_DEG:
         perp = int(np.argmin(np.abs(principal)))
@@ -166,6 +183,14 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
             f"All rotations so far are about one axis ({_nearest_axis_name(principal)}); the sensor position along it "
             f"cannot be found. Rotate {', and '.join(need)}."
         )
+    if n >= 2 and max_ang >= MIN_ROTATION_DEG and travel < MIN_TRAVEL_MM:
+        text = (f"The flange positions differ by at most {travel:.2f} mm although the tool turned by {max_ang:.0f} deg: "
+                "the positions look like metres (or another unit), not mm. Enter x, y, z in mm "
+                "(multiply metres by 1000).")
+        if setup == "eye-in-hand":
+            problems.append(text)
+        else:
+            hints.append(text)
     if not problems:
         for t in move_texts:
             hints.append(t[0].upper() + t[1:] + ".")
@@ -194,6 +219,7 @@ def assess(T_base_flange: "list[np.ndarray] | np.ndarray") -> PoseDiversity:
         problems=problems,
         hints=hints,
         pair_angles_deg=ang,
+        max_travel_mm=travel,
     )
 
 
@@ -211,10 +237,11 @@ class PoseRequest:
     text: str
 
 
-#: The standard sequence: each move adds rotation about a different tool axis.
+#: The standard sequence: each move adds rotation about a different tool axis. No two moves are
+#: more than 150 deg apart (OpenCV's Daniilidis fails at 180 deg motions, e.g. +90 / -90 turns).
 _STANDARD_MOVES: tuple[tuple[float, float, float], ...] = (
-    (0, 0, 0), (35, 0, 0), (-35, 0, 0), (0, 35, 0), (0, -35, 0), (0, 0, 90),
-    (0, 0, -90), (25, 25, 90), (-25, 25, -90), (25, -25, 90), (-25, -25, -90), (20, -20, 150),
+    (0, 0, 0), (35, 0, 0), (-35, 0, 0), (0, 35, 0), (0, -35, 0), (0, 0, 75),
+    (0, 0, -75), (25, 25, 60), (-25, 25, -60), (25, -25, -60), (-25, -25, 60), (30, -30, 0),
 )
 
 
@@ -226,13 +253,23 @@ def _request_text(k: int, r: tuple[float, float, float]) -> str:
 
 
 def plan_requests(n: int = 12, seed: int = 7) -> list[PoseRequest]:
-    """``n`` requested moves: the 12 standard ones (tilts up to 35 deg, turns up to 150 deg), then
-    pseudo-random combinations (+-25 deg tilts, +-60 deg turns)."""
+    """``n`` requested moves: the 12 standard ones (tilts up to 35 deg, turns up to +-75 deg, no two
+    moves more than 150 deg apart), then pseudo-random combinations (+-25 deg tilts, +-60 deg turns)
+    that stay below MAX_PLAN_PAIR_DEG from every earlier move."""
     moves = list(_STANDARD_MOVES[: max(0, n)])
     rng = np.random.default_rng(seed)
     while len(moves) < n:
-        moves.append((round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-60, 60)))))
+        m = (round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-25, 25))), round(float(rng.uniform(-60, 60))))
+        R = request_rotation(PoseRequest(0, tuple(float(x) for x in m), ""))
+        near = any(_angle_deg(request_rotation(PoseRequest(0, tuple(float(x) for x in o), "")).T @ R) > MAX_PLAN_PAIR_DEG
+                   or o == m for o in moves)
+        if not near:
+            moves.append(m)
     return [PoseRequest(k, tuple(float(x) for x in m), _request_text(k, m)) for k, m in enumerate(moves)]
+
+
+def _angle_deg(R: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
 
 
 def request_rotation(req: PoseRequest) -> np.ndarray:

@@ -265,12 +265,16 @@ def open_recording(folder: str | os.PathLike) -> Recording:
             continue
         entries.append(FrameEntry(d["index"], d.get("source_index", d["index"]), float(d["t_s"]),
                                   d["files"], d.get("meta", {})))
+    gaps = [b.index for a, b in zip(entries, entries[1:]) if b.index != a.index + 1]
+    if gaps:
+        warnings.append(f"{len(gaps)} gap(s) in the frame sequence (first before frame {gaps[0]}): "
+                        "some frames in the middle were damaged and are skipped.")
     expected = manifest.get("frame_count")
     if not manifest.get("closed"):
         warnings.append(f"The recording was not closed properly (the program stopped while recording); "
                         f"recovered {len(entries)} complete frames"
                         + (f", dropped {dropped} incomplete" if dropped else "") + ".")
-    elif dropped or (expected is not None and expected != len(entries)):
+    elif dropped or gaps or (expected is not None and expected != len(entries)):
         warnings.append(f"Recovered {len(entries)} of {expected} frames; {dropped} were damaged or incomplete.")
     if incomplete_tail and not warnings:
         warnings.append("The last frame was incomplete and was dropped.")
@@ -280,6 +284,8 @@ def open_recording(folder: str | os.PathLike) -> Recording:
 def describe(folder: str | os.PathLike) -> dict:
     """Summary of a recording for ``weldscope info`` and the Review workspace."""
     rec = open_recording(folder)
+    if len(rec) == 0 and not any("no complete frame" in w for w in rec.warnings):
+        rec.warnings.append("The recording holds no complete frame.")
     fps = (len(rec) - 1) / rec.duration_s if rec.duration_s > 0 else None
     streams = sorted(p.stem for p in (rec.folder / "events").glob("*.jsonl")) if (rec.folder / "events").exists() else []
     return {

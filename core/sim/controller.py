@@ -148,6 +148,7 @@ class VirtualController:
                 self._stop.wait(self.reconnect_s)
                 continue
             if not data:
+                self._flush_acks()
                 continue
             crc_before = self._decoder.crc_errors
             frames = self._decoder.feed(data)
@@ -168,14 +169,18 @@ class VirtualController:
                     self.acks_dropped += len(acks)
                 else:
                     self._pending += b"".join(acks)
-            if self._pending:
-                try:
-                    n = self._ser.write(bytes(self._pending))
-                    del self._pending[:n or 0]
-                except Exception as exc:  # noqa: BLE001
-                    with self._lock:
-                        self._s.last_error = str(exc)
-                    self._close()
+            self._flush_acks()
+
+    def _flush_acks(self) -> None:
+        """Write what the line takes of the waiting acknowledgements (never blocks)."""
+        if self._pending and self._ser is not None:
+            try:
+                n = self._ser.write(bytes(self._pending))
+                del self._pending[:n or 0]
+            except Exception as exc:  # noqa: BLE001
+                with self._lock:
+                    self._s.last_error = str(exc)
+                self._close()
 
     def _handle(self, f: OffsetFrame) -> None:
         with self._lock:

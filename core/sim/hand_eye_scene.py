@@ -246,11 +246,17 @@ def make_hand_eye_scene(
     requests: list[pose_diversity.PoseRequest] | None = None,
     hold_frames: int = 4,
     supersample: int = 2,
+    recentre_mm: float = 15.0,
 ) -> HandEyeScene:
     """Build the hand-eye scene (see the module docstring).
 
     ``fill``: pattern width / image width at the start pose; ``supersample``: render samples per
-    pixel axis (2 = anti-aliased edges; 1 is 4x faster, for GUI tests).
+    pixel axis (2 = anti-aliased edges; 1 is 4x faster, for GUI tests). ``recentre_mm``: a
+    technician re-centres the board by hand after each move, so the robot does not pivot exactly
+    about the board centre: every pose but the start is shifted by a random camera-frame offset
+    (sigma ``recentre_mm`` per axis, seeded by ``seed``; halved until the board stays in view).
+    0 gives exact pivots (the robot's translations then follow from its rotations, which makes a
+    wrong position unit undetectable from the data).
     """
     spec = target if isinstance(target, TargetSpec) else find_target(target)
     cam = camera or CameraModel.paper_default()
@@ -268,11 +274,23 @@ def make_hand_eye_scene(
     reqs = requests if requests is not None else pose_diversity.plan_requests(n_poses)
     T_true, T_rep = [], []
     for r in reqs:
-        T = pose_diversity.apply_request(T_f0, r, pivot)
-        rob.check_reach(T)
-        T_cb = invert_T(T @ rob.T_flange_cam) @ T_bb
-        if not pose_in_view(cam, spec, T_cb, border_px=4.0):
+        T0 = pose_diversity.apply_request(T_f0, r, pivot)
+        T_cb0 = invert_T(T0 @ rob.T_flange_cam) @ T_bb
+        if not pose_in_view(cam, spec, T_cb0, border_px=4.0):
             raise ValueError(f"hand-eye scene: request {r.index + 1} {r.rot_deg} leaves the board out of view")
+        T = T0
+        if recentre_mm > 0 and any(r.rot_deg):
+            off = np.random.default_rng([seed, 4, r.index]).normal(0.0, recentre_mm, 3)
+            for _ in range(4):
+                R_bc = (T0 @ rob.T_flange_cam)[:3, :3]
+                T = T0.copy()
+                T[:3, 3] += R_bc @ off  # the camera (and flange) shifted by `off` in the camera frame
+                if pose_in_view(cam, spec, invert_T(T @ rob.T_flange_cam) @ T_bb, border_px=4.0):
+                    break
+                off = off / 2
+            else:
+                T = T0
+        rob.check_reach(T)
         T_true.append(T)
         T_rep.append(perturb_pose(T, np.random.default_rng([seed, 1, r.index]), rob.pose_noise_mm, rob.pose_noise_deg))
     scene = HandEyeScene(

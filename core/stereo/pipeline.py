@@ -13,6 +13,10 @@ Stages (paper 002 sections 4-7; each timed in ``PoolResult.stage_seconds``):
 4. ``match``: Euclidean nearest neighbour with the 0.6 ratio test (Eq. 19).
 5. ``ransac``: the pre-processing model (Eq. 20-23) on the pre-warped displacements, then the
    pre-tested RANSAC (Eq. 24-26) and verification on the raw pixel pairs.
+   ``guided`` (Weldscope's addition, ``core.stereo.guided``): the inliers seed a parallax field;
+   corners of the left image are tracked into the pre-warped right image (band-passed pyramidal
+   LK, forward-backward checked) and epipolar-checked against the RANSAC model: ~5x the points,
+   each sub-pixel.
 6. ``triangulate``: inlier pairs through the calibration (the preset lookup of section 3, or the
    true rig model in tests); pairs outside the calibrated volume, with a consistency residual
    above ``max_residual_mm`` or outside ``height_range_mm`` are dropped.
@@ -36,7 +40,7 @@ import numpy as np
 from core.errors import CompatibilityError, InputError
 from core.progress import Progress, report
 from core.stereo.descriptor import colour6, surf64
-from core.stereo.detectors import DETECTOR_NAMES, DetectorConfig, Keypoints, detect
+from core.stereo.detectors import DetectorConfig, Keypoints, detect
 from core.stereo.guided import GuidedConfig, guided_pairs
 from core.stereo.matching import Matches, match_ratio
 from core.stereo.preprocess import Preprocessed, preprocess, to_bgr8
@@ -44,9 +48,7 @@ from core.stereo.ransac import (
     MODELS, RansacResult, improved_ransac, model_errors, opencv_ransac, pretested_ransac,
 )
 from core.stereo.surface import PoolSurface, SurfaceConfig, reconstruct_surface
-from core.stereo.triangulate import (
-    PresetTriangulator, Triangulator, parallax_px_per_mm, reference_homography, triangulator_for,
-)
+from core.stereo.triangulate import Triangulator, parallax_px_per_mm, reference_homography, triangulator_for
 
 
 class NoSurfaceError(InputError):
@@ -80,6 +82,7 @@ class PoolConfig:
     guided: bool = True                 #: guided refinement + densification (core.stereo.guided)
     keep_unrefined: bool = True         #: keep inliers the guided stage could not refine
     glare_dilate_px: int = 8            #: growth of the glare mask (features near glare are biased)
+    arc_margin_px: int = 20             #: points this close to glare do not count for width / length
     guided_config: GuidedConfig = field(default_factory=GuidedConfig)
     max_residual_mm: float = 0.06       #: triangulation consistency gate
     height_range_mm: tuple[float, float] = (-4.0, 2.0)
@@ -194,7 +197,7 @@ def _apply_H(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
 class PoolReconstructor:
     """Reconstruct pool surfaces for one calibration (caches the pre-warp homography).
 
-        rec = PoolReconstructor(PresetTriangulator(PresetStereoCalibration.load(path)))
+        rec = PoolReconstructor(triangulator_for(PresetStereoCalibration.load(path)))
         result = rec.reconstruct(left_bgr, right_bgr)
     """
 
@@ -370,14 +373,27 @@ class PoolReconstructor:
         mm_px = _mm_per_px(pl, xyz)
         region = L.pre.pool_region
         if region is not None and region.any():
+            # the glowing pool, grown 4 px, without the surroundings of the arc glare: the arc
+            # column's glow also brightens plate pixels beyond the far rim
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
             reg = cv2.dilate(region.astype(np.uint8), k) > 0
+            if L.pre.glare.any():
+                kg = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * cfg.arc_margin_px + 1,) * 2)
+                reg &= ~(cv2.dilate(L.pre.glare.astype(np.uint8), kg) > 0)
             iu = np.clip(np.rint(pl[:, 0]).astype(int), 0, size[0] - 1)
             iv = np.clip(np.rint(pl[:, 1]).astype(int), 0, size[1] - 1)
             in_pool = reg[iv, iu]
         else:
             in_pool = np.ones(len(xyz), bool)
         surf = reconstruct_surface(xyz, mm_px, cfg.surface, in_pool)
+        plate = ~in_pool & (surf.weight > 0.05)
+        if plate.sum() >= 30:
+            zp = float(np.median(xyz[plate, 2]))
+            if abs(zp - cfg.surface.plate_z_mm) > 0.15:
+                messages.append(
+                    f"The plate around the pool lies at z = {zp:+.2f} mm, not at the depth reference z = "
+                    f"{cfg.surface.plate_z_mm:+.2f} mm: check that the calibration's origin was set at the plate "
+                    "surface (the depth is measured from the reference).")
         st["surface"] = time.perf_counter() - t
         seconds = time.perf_counter() - t_start
         report(progress, 1.0, "done")

@@ -144,3 +144,20 @@ def test_replay_holds_at_end_and_can_be_stepped_back(qtbot, ctx, tmp_path):
     t0 = time.monotonic()
     assert runner.shutdown(3000)                          # a paused read ends promptly
     assert time.monotonic() - t0 < 1.0
+
+
+def test_recovered_recording_warning_stays_on_screen(qtbot, ctx, tmp_path):
+    """A recording cut short by a crash replays with its 'recovered N frames' warning kept visible."""
+    import json
+
+    rec = _recording(tmp_path / "cut", 20, n=6)
+    m = json.loads((rec / "manifest.json").read_text())
+    m["closed"] = False
+    (rec / "manifest.json").write_text(json.dumps(m))
+    runner = SourceRunner(ctx)
+    errors = []
+    ctx.source_error.connect(errors.append)
+    runner.open(f"replay:{rec}")
+    qtbot.waitUntil(lambda: bool(errors), timeout=10000)
+    assert "recovered 6 complete frames" in errors[0]
+    assert runner.shutdown(3000)

@@ -27,8 +27,9 @@ def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
                      t["deviation_mm"], res.valid, t["torch_correction_mm"]))
 
     try:
+        assert wait_for(lambda: ctl.stats().connected, 10)  # the far end listens before the first frame
         link.start()
-        assert wait_for(lambda: link.connected and ctl.stats().connected, 10), (link.stats(), ctl.stats())
+        assert wait_for(lambda: link.connected, 10), link.stats()
         summary = TrackingSession(src, SeamPipeline(load_model()), link, on_result=on_result).run()
         link.stop()  # no more heartbeats, then let the controller read everything
         assert wait_for(lambda: ctl.stats().frames >= link.stats().sent, 10)

@@ -35,9 +35,10 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
                       safety=SafetyParams(max_rate_mm_s=1e6, max_offset_mm=10.0, max_age_s=5.0, heartbeat_hz=1.0),
                       on_event=lambda k, i: sent_log.append((i["type"], i["dy_um"])) if k == "sent" else None)
     try:
+        assert wait_for(lambda: ctl.stats().connected, 5)  # the far end listens before the first frame
         link.start()
         link.set_active(True)
-        assert wait_for(lambda: link.connected and ctl.stats().connected, 5)
+        assert wait_for(lambda: link.connected, 5)
         values = np.round(np.sin(np.arange(n) * 0.01) * 1.5, 3)
         t0 = time.perf_counter()
         for i in range(n):  # full speed (not paced to a camera rate); wait only if the queue is half full
@@ -49,7 +50,7 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
         assert rate > 500, f"only {rate:.0f} frames/s through the pty"
         # compare both ends at rest: everything sent has arrived and been acknowledged
         assert wait_for(lambda: ctl.stats().frames == link.stats().sent and link.stats().acks == link.stats().sent, 10), \
-            (link.stats(), ctl.stats(), ctl.acks_dropped)
+            (link.stats().sent, link.stats().acks, ctl.stats().frames, ctl.seqs[:3])
         s, c = link.stats(), ctl.stats()
         assert s.dropped_queue == 0
         assert c.crc_errors == 0 and c.bad_frames == 0

@@ -135,3 +135,29 @@ def test_atomic_write_keeps_old_file_on_failure_and_normal_permissions(tmp_path)
         write_json_atomic(p, {"a": object()})
     assert json.loads(p.read_text()) == {"a": 1}
     assert [q.name for q in tmp_path.iterdir()] == ["cal.json"]  # no temp file left behind
+
+
+def test_gap_in_the_middle_is_reported(tmp_path, rng):
+    folder = tmp_path / "g"
+    with RecordingWriter(folder, "x") as w:
+        for f in _frames(5, rng):
+            w.append(f)
+    lines = (folder / "index.jsonl").read_bytes().split(b"\n")
+    del lines[2]  # frame 2's index line lost
+    (folder / "index.jsonl").write_bytes(b"\n".join(lines))
+    rec = open_recording(folder)
+    assert [e.index for e in rec.entries] == [0, 1, 3, 4]
+    assert any("gap" in w for w in rec.warnings)
+
+
+def test_cli_sim_info_and_bad_paths(tmp_path, capsys):
+    from app.cli import main
+
+    assert main(["sim", "cell", "--out", str(tmp_path / "r"), "--frames", "2"]) == 0
+    assert main(["info", str(tmp_path / "r"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out.split("\n", 1)[1])
+    assert d["frames"] == 2 and d["closed"]
+    assert main(["sim", "cell", "--out", str(tmp_path / "z"), "--frames", "0"]) == 2
+    assert main(["sim", "cell", "--out", "/proc/weldscope-cannot-write", "--frames", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--frames must be at least 1" in err and "Check the path" in err and "Traceback" not in err

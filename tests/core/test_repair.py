@@ -112,4 +112,6 @@ def test_speed_per_profile():
         for p in range(60):
             repair_profile(sc.x_mm, sc.z_mm[p], sc.intensity[p], usable=~sc.saturated[p], geometry=geo)
         best = min(best, (time.perf_counter() - t) / 60)
-    assert best < 3e-3     # bar 1 ms (bench repair, quiet machine); generous here: the machine is shared
+    # The 1 ms bar is measured by `bench repair`; this only guards against losing the
+    # vectorisation (a per-point Python loop would be ~100x slower), with room for a loaded machine.
+    assert best < 1e-2

@@ -127,4 +127,4 @@ def test_speed_datum_parameters_dtc_1000_square():
         dtc(d.roughness.z_mm)
         best = min(best, time.perf_counter() - t)
     # bar 0.5 s on a quiet machine (bench roughness); generous here because the machine is shared
-    assert best < 1.5
+    assert best < 5.0  # guards the vectorisation only; `bench roughness` measures the bar

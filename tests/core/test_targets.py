@@ -127,3 +127,12 @@ def test_albedo_layout():
     # Box-filtered edge: a footprint straddling the edge x = 0 by 30 % gives 30 % white.
     f = a(np.array([-0.2], np.float32), np.array([-5.0], np.float32), np.float32(1.0), np.float32(0.01))
     assert f[0] == pytest.approx(0.05 + 0.3 * (0.90 - 0.05), abs=1e-4)
+
+
+def test_cli_prints_the_dot_matrix_target(tmp_path):
+    from app.cli import main
+
+    out = tmp_path / "dots.svg"
+    assert main(["target", "dot_matrix_1mm", "--out", str(out)]) == 0
+    svg = out.read_text()
+    assert svg.count("<circle") >= 37 * 49 and "100 mm" in svg

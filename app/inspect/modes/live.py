@@ -1,17 +1,22 @@
 """Inspect mode "live": the active source's image, a 3-D view of the scan so far, figures,
 Record / Stop, and replay controls (pause, step, seek) when the source is a recording.
 
-3-D content, first available of:
-- ``Frame.meta["scan_points_mm"]``: N x 3 points measured by a pipeline (workpiece frame, mm);
-- ``Frame.meta["truth"]["profile_work_mm"]``: the simulator's ground-truth profile (the
-  simulated cell), labelled "simulator truth" in the view;
+3-D content:
+- the **measured** scan: ``Frame.meta["scan_points_mm"]`` (N x 3 mm, workpiece / travel frame),
+  written by the live laser pipeline (``app.live.laser_processor``: stripe -> profile -> scan in
+  the reader thread, with the calibration files or, on simulated laser scenes without them, the
+  simulator nominal calibration) or by any other pipeline; coloured by height and labelled
+  "measured" with the calibration that measured it;
+- the simulator's ground truth (``truth.profile_work_mm``) **only** when "Show simulator truth"
+  is ticked, drawn green, for comparison;
 plus always the workpiece plane (z = 0, sized to the scan), the workpiece axes and, when
 ``Frame.meta["T_work_sensor"]`` is present, the sensor's current pose. Points are kept for one
 pass: when the encoder runs backwards (a looping simulation or a rewound replay) the scan
 restarts. The 3-D view is updated at most 5 times a second and only while visible.
 
-Image overlays: the simulator's true stripe (``truth.stripe_v_px``) when "Show truth" is
-ticked, and ``Frame.meta["overlay_uv_px"]`` (N x 2) when a pipeline provides it.
+Image overlays: the measured stripe (``meta["profile"]["v_px"]``, orange),
+``Frame.meta["overlay_uv_px"]`` (N x 2, orange) when a pipeline provides it, and the simulator's
+true stripe (``truth.stripe_v_px``, dashed green) when "Show simulator truth" is ticked.
 """
 from __future__ import annotations
 
@@ -31,6 +36,8 @@ from widgets.scene3d import Scene3D
 
 MAX_SCAN_POINTS = 200_000
 SCENE_UPDATE_MS = 200
+TRUTH_COLOUR = "#00e676"
+MEASURED_STRIPE_COLOUR = "#ff9100"
 
 
 class ScanBuffer:
@@ -57,11 +64,19 @@ class ScanBuffer:
         self.version += 1
 
     def feed(self, frame: Any) -> None:
-        """Add a frame's points (see ``frame_points``) and follow its encoder."""
+        """Add a frame's measured points (see ``frame_points``) and follow its encoder."""
         enc = (frame.meta or {}).get("encoder_mm")
         enc = float(enc) if isinstance(enc, (int, float)) else None
         pts, kind = frame_points(frame)
         self.add(pts if pts is not None else np.zeros((0, 3)), enc, kind)
+
+    def feed_truth(self, frame: Any) -> None:
+        """Add a frame's simulator ground-truth profile (``truth.profile_work_mm``), for comparison."""
+        meta = frame.meta or {}
+        enc = meta.get("encoder_mm")
+        enc = float(enc) if isinstance(enc, (int, float)) else None
+        t = (meta.get("truth") or {}).get("profile_work_mm")
+        self.add(np.asarray(t, float).reshape(-1, 3) if t is not None else np.zeros((0, 3)), enc, "simulator truth")
 
     def add(self, pts: np.ndarray, encoder_mm: float | None, kind: str) -> None:
         pts = np.asarray(pts, float).reshape(-1, 3)
@@ -87,13 +102,15 @@ class ScanBuffer:
 
 
 def frame_points(frame: Any) -> tuple[np.ndarray | None, str]:
-    """(N x 3 mm points, kind) of a frame for the 3-D view, or (None, "")."""
+    """(N x 3 mm measured points, kind) of a frame for the 3-D view, or (None, "").
+
+    Only measured data: ``meta["scan_points_mm"]``; kind is "measured" plus the calibration
+    that measured them when the laser pipeline says (``meta["laser"]["calibration"]``). The
+    simulator's truth is never returned here (see ``ScanBuffer.feed_truth``)."""
     meta = frame.meta or {}
     if meta.get("scan_points_mm") is not None:
-        return np.asarray(meta["scan_points_mm"], float).reshape(-1, 3), "measured"
-    truth = meta.get("truth") or {}
-    if truth.get("profile_work_mm") is not None:
-        return np.asarray(truth["profile_work_mm"], float).reshape(-1, 3), "simulator truth"
+        cal = (meta.get("laser") or {}).get("calibration")
+        return np.asarray(meta["scan_points_mm"], float).reshape(-1, 3), (f"measured, {cal}" if cal else "measured")
     return None, ""
 
 
@@ -115,7 +132,13 @@ class LiveMode(QWidget):
         super().__init__(parent)
         self.context = context
         self.scan = ScanBuffer()
+        self.truth = ScanBuffer(max_points=MAX_SCAN_POINTS // 4)
         self._shown_version = -1
+        self._truth_shown_version = -1
+        self._caption = ""
+        from app.live.laser_processor import laser_pipeline
+
+        self.pipeline = laser_pipeline(context)
         self._fit_bounds: np.ndarray | None = None
         self._sensor_T: np.ndarray | None = None
         self._last_frame: Any = None
@@ -153,7 +176,7 @@ class LiveMode(QWidget):
         runner = getattr(context, "source_runner", None)
         self._fed_by_runner = runner is not None and hasattr(runner, "add_processor")
         if self._fed_by_runner:
-            runner.add_processor(self.scan.feed)     # every frame, in the reader thread
+            runner.add_processor(self._feed)         # every frame, in the reader thread
         if runner is not None:
             runner.recording_changed.connect(self._on_recording_changed)
             runner.opened.connect(self._on_opened)
@@ -211,7 +234,8 @@ class LiveMode(QWidget):
         lay.addWidget(self.replay_box, 1)
         lay.addStretch(1)
         self.truth_box = QCheckBox("Show simulator truth")
-        self.truth_box.setToolTip("Draw the simulator's true laser stripe over the image (dashed green)")
+        self.truth_box.setToolTip("Simulated sources: draw the simulator's true stripe over the image (dashed green) "
+                                  "and its true profile in the 3-D view (green), for comparison with the measured scan")
         self.truth_box.setChecked(False)
         self.truth_box.toggled.connect(lambda _: self.on_frame_refresh())
         self.autofit_box = QCheckBox("Auto-fit 3-D")
@@ -253,6 +277,14 @@ class LiveMode(QWidget):
         f.set_figure("Scan points", None, "", "Position")
 
     # ---------------------------------------------------------------- frames
+    def _feed(self, frame: Any) -> None:
+        """Per frame, in the reader thread (or the GUI thread without a SourceRunner): the laser
+        pipeline measures the frame (once, shared with the other modes), then its measured points
+        and, for the "Show simulator truth" comparison, the truth profile are accumulated."""
+        self.pipeline.process(frame)
+        self.scan.feed(frame)
+        self.truth.feed_truth(frame)
+
     def on_frame(self, frame: Any) -> None:
         """Slot of ``context.frame_arrived`` (GUI thread; cheap)."""
         self._last_frame = frame
@@ -261,7 +293,7 @@ class LiveMode(QWidget):
         enc = meta.get("encoder_mm")
         enc = float(enc) if isinstance(enc, (int, float)) else None
         if not self._fed_by_runner:
-            self.scan.feed(frame)
+            self._feed(frame)
         T = meta.get("T_work_sensor")
         if T is not None:
             try:
@@ -300,10 +332,18 @@ class LiveMode(QWidget):
             v = np.asarray(v, float).reshape(-1)
             xy = np.column_stack([np.arange(len(v), dtype=float), v])
             out.append(Polyline(xy, color="#9900e676", width=1.5, dashed=True))
+        prof = meta.get("profile")
+        if isinstance(prof, dict) and prof.get("v_px") is not None:
+            vm = np.asarray(prof["v_px"], float).reshape(-1)
+            ok = np.isfinite(vm)
+            out.append(Points(np.column_stack([np.flatnonzero(ok).astype(float), vm[ok]]),
+                              color=MEASURED_STRIPE_COLOUR, size=2))
         uv = meta.get("overlay_uv_px")
         if uv is not None:
-            out.append(Points(np.asarray(uv, float).reshape(-1, 2), color="#ff9100", size=3))
+            out.append(Points(np.asarray(uv, float).reshape(-1, 2), color=MEASURED_STRIPE_COLOUR, size=3))
         label = f"#{frame.index}   t = {frame.t_s:.2f} s"
+        if isinstance(prof, dict):
+            label += "   orange: measured stripe"
         if self.truth_box.isChecked() and v is not None:
             label += "   dashed green: simulator truth"
         out.append(Text(8, 8, label, "#ffffff", 11))
@@ -315,24 +355,53 @@ class LiveMode(QWidget):
             return
         if self._sensor_T is not None:
             self._show_sensor(self._sensor_T)
-        if self.scan.version == self._shown_version:
+        show_truth = self.truth_box.isChecked()
+        truth_version = self.truth.version if show_truth else -2
+        caption = self.caption_text(None, self.truth.count if show_truth else 0)
+        if caption != self._caption:
+            self._caption = caption
+            self.scene.plotter.add_text(caption, position="upper_left", font_size=9, color="#c9d2da", name="caption")
+            self.scene.request_render()
+        if self.scan.version == self._shown_version and truth_version == self._truth_shown_version:
             return
         self._shown_version = self.scan.version
+        self._truth_shown_version = truth_version
         pts = self.scan.points()
-        if not len(pts):
+        tru = self.truth.points() if show_truth else np.zeros((0, 3))
+        if len(tru):
+            self.scene.set_points("truth", tru, color=TRUTH_COLOUR, point_size=2)
+        else:
+            self.scene.remove("truth")
+        if len(pts):
+            self.scene.set_points("scan", pts, scalars=pts[:, 2], point_size=3, cmap="plasma")
+        else:
             self.scene.remove("scan")
+        self.figures.set_figure("Scan points", len(pts), "", "Position")
+        both = [a for a in (pts, tru) if len(a)]
+        if not both:
             return
-        self.scene.set_points("scan", pts, scalars=pts[:, 2], point_size=3, cmap="plasma")
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        allp = np.concatenate(both)
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
         bounds = np.array([lo, hi])
         self._set_plane(bounds)
-        self.scene.plotter.add_text(f"scan: {self.scan.kind} ({len(pts)} points)", position="upper_left",
-                                    font_size=9, color="#c9d2da", name="caption")
-        self.figures.set_figure("Scan points", len(pts), "", "Position")
         if self.autofit_box.isChecked():
             if self._fit_bounds is None or np.abs(bounds - self._fit_bounds).max() > 25.0:
                 self._fit_bounds = bounds
                 self._oblique_view(lo, hi)
+
+    def caption_text(self, n_measured: int | None = None, n_truth: int = 0) -> str:
+        """The 3-D view's caption: "measured" and the calibration, or why nothing is measured."""
+        n = self.scan.count if n_measured is None else n_measured
+        if n:
+            kind = self.scan.kind or "measured"
+            head, _, cal = kind.partition(", ")
+            text = f"scan: {head} ({n} points)" + (f"\ncalibration: {cal}" if cal else "")
+        else:
+            st = self.pipeline.status_text()
+            text = st if st.startswith("not measured") else f"no measured scan yet\n{st}"
+        if n_truth:
+            text += f"\ngreen: simulator truth ({n_truth} points, for comparison)"
+        return text
 
     def _oblique_view(self, lo: np.ndarray, hi: np.ndarray) -> None:
         c = (lo + hi) / 2
@@ -350,6 +419,7 @@ class LiveMode(QWidget):
 
     def clear_scan(self) -> None:
         self.scan.clear()
+        self.truth.clear()
         self._fit_bounds = None
         self.update_scene()
 
@@ -425,6 +495,7 @@ class LiveMode(QWidget):
 
     def _on_source_changed(self, spec: str) -> None:
         self.scan.clear()
+        self.truth.clear()
         self._fit_bounds = None
         self._sensor_T = None
         self.image_view.clear()
@@ -479,6 +550,7 @@ class LiveMode(QWidget):
         src = self._replay()
         if src is not None:
             self.scan.clear()
+            self.truth.clear()
             src.seek(self.seek_slider.value())
             if self.pause_button.isChecked():
                 src.step()
@@ -496,11 +568,12 @@ class LiveMode(QWidget):
             self.image_view.set_image(self._display_image(f))
             self.image_view.set_overlays(self._overlays(f))
         self._shown_version = -1
+        self._truth_shown_version = -1
 
     def closeEvent(self, event) -> None:  # noqa: N802
         runner = getattr(self.context, "source_runner", None)
         if self._fed_by_runner and runner is not None:
-            runner.remove_processor(self.scan.feed)
+            runner.remove_processor(self._feed)
         self._scene_timer.stop()
         self._stats_timer.stop()
         self.scene.close()

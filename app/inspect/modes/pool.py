@@ -260,7 +260,7 @@ class PoolMode(QWidget):
         left, right, meta, t_s, _ = self._job
         self.history.append((t_s, res.width_mm, res.length_mm, res.depth_mm))
         self._pair = (left, right)
-        self.status.setText(f"Calibration: {label}")
+        self.status.setText(f"Calibration: {label}" + "".join(f"   \u26a0 {m}" for m in res.messages))
         if self.isVisible():
             self._show_result(res)
         self._next()

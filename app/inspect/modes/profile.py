@@ -1,32 +1,38 @@
 """Inspect > Profile: the live laser stripe, the live 3-D profile (mm) and the growing scan.
 
-Every frame of the active source goes through ``ProfileProcessor.feed`` - in the source's
-reader thread when the main window's SourceRunner is there (every frame, also those the GUI
-drops), else in the GUI thread - : stripe centre (core.laser.stripe), rays and light plane
-(core.laser.profile), and the scan (core.laser.scan): robot poses with the hand-eye calibration
-when the frame carries ``T_base_flange``, else the encoder (``encoder_mm``), else a constant
-speed. The scan restarts when the encoder runs backwards (a looping simulation, a rewound
-replay) or on "Clear scan".
+Every frame is measured once by the shared live laser pipeline (``app.live.laser_processor``:
+stripe centre, rays and light plane, per-column flags) - in the source's reader thread when the
+main window's SourceRunner is there (every frame, also those the GUI drops), else in the GUI
+thread. ``ProfileProcessor.feed`` takes the measured profile and grows this page's scan
+(core.laser.scan): robot poses with the hand-eye calibration when the frame carries
+``T_base_flange``, else the encoder (``encoder_mm``), else a constant speed. The scan restarts
+when the encoder runs backwards (a looping simulation, a rewound replay) or on "Clear scan".
 
 The image shows the stripe points (green; saturated, weak or doubled points in orange). The 3-D
 view shows the scan so far coloured by height, the current profile (yellow) and, when "Height
 map" is ticked, the regular height map (core.surface.heightmap.HeightMap) instead of the points.
 
+"Save scan..." stores the scan as a scan session (``core.io.scan_session.write_scan_session``,
+indexed in the catalog, listed in Review): points (measured, plus the lost columns repaired by
+paper 001's model with the measured intensity, flagged ``repaired``), the height map, the
+repaired cells and the roughness report (``analyse_heightmap``). The work runs in a worker.
+
 Calibration: the saved camera and light-plane files (checked to belong together). Without them,
-on the simulated cell or concave workpiece, the simulator's exact camera and plane are used and
-the status line says so; on a real source the page asks for the calibrations and shows the
-stripe only.
+on the simulated cell or concave workpiece, the simulator nominal calibration (its exact camera
+and plane) is used and the status line says so; on a real source the page asks for the
+calibrations and shows the stripe only.
 """
 from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt, QTimer
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFrame, QHBoxLayout, QLabel, QPushButton,
-                               QSplitter, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFrame, QHBoxLayout, QLabel,
+                               QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from app.registry import InspectMode
 from widgets.image_view import ImageView, Points, Text
@@ -35,36 +41,78 @@ SIM_SCENES = ("cell", "concave")
 SCAN_MODES = ("auto", "encoder", "speed", "robot")
 MAX_VIEW_POINTS = 250_000
 VIEW_UPDATE_MS = 200
+SAVE_DX_MM = 0.05          #: height-map / repair grid spacing of a saved scan (the grading's spacing)
+MAX_ROWS = 6000            #: profiles kept for "Save scan" (float32 per column: ~16 kB each at 1280 px)
+
+
+def scan_session_api() -> tuple[Any, Any, str]:
+    """(write_scan_session, analyse_heightmap or None, why not) from core.io.scan_session."""
+    try:
+        from core.io import scan_session as ss
+    except ImportError as exc:
+        return None, None, f"scan sessions are not available in this installation ({exc})"
+    write = getattr(ss, "write_scan_session", None)
+    if write is None:
+        return None, None, "core.io.scan_session has no write_scan_session yet"
+    return write, getattr(ss, "analyse_heightmap", None), ""
 
 
 class ProfileProcessor:
-    """Stripe -> profile -> scan for every frame; thread-safe (feed in any thread, read in the GUI)."""
+    """Measured profile (from the shared laser pipeline) -> this page's scan; thread-safe (feed in
+    any thread, read in the GUI thread)."""
 
-    def __init__(self, max_points: int = 3_000_000) -> None:
+    def __init__(self, pipeline: Any = None, max_points: int = 3_000_000, max_rows: int = MAX_ROWS) -> None:
         self._lock = threading.Lock()
+        self.pipeline = pipeline
         self.max_points = max_points
-        self.camera = None
-        self.plane = None
-        self.T_cam_sensor = None
-        self.T_flange_cam = None
-        self.label = ""
+        self.max_rows = max_rows
         self.mode_pref = "auto"
         self.speed_mm_s = 10.0
-        self.auto_sim = True
+        self._cal = None               # LaserCalibration of the last measured frame
         self._scan = None
         self._scan_mode = ""
+        self._rows: list = []
         self._last_enc: float | None = None
         self._latest: dict | None = None
         self.version = 0
         self.errors = ""
 
-    # ---- configuration (GUI thread)
-    def configure(self, camera, plane, T_flange_cam=None, label: str = "") -> None:
-        from core.laser.profile import sensor_frame
+    # ---- calibration in use (the pipeline's)
+    def _current_cal(self):
+        files = getattr(self.pipeline, "files_profiler", None)
+        if files is not None:
+            return files.calibration
+        return self._cal
 
+    @property
+    def camera(self):
+        c = self._current_cal()
+        return c.camera if c is not None else None
+
+    @property
+    def plane(self):
+        c = self._current_cal()
+        return c.plane if c is not None else None
+
+    @property
+    def T_flange_cam(self):
+        c = self._current_cal()
+        return c.T_flange_cam if c is not None else None
+
+    @property
+    def label(self) -> str:
+        c = self._current_cal()
+        if c is None:
+            return ""
+        if c.nominal:
+            return ("simulator nominal calibration: the simulator's exact camera and light plane "
+                    f"(no calibration saved; {c.label})")
+        return f"measured with {c.describe()}"
+
+    # ---- configuration (GUI thread)
+    def calibration_changed(self) -> None:
         with self._lock:
-            self.camera, self.plane, self.T_flange_cam, self.label = camera, plane, T_flange_cam, label
-            self.T_cam_sensor = sensor_frame(plane) if plane is not None else None
+            self._cal = None
             self._reset()
 
     def set_mode(self, mode: str, speed_mm_s: float | None = None) -> None:
@@ -81,54 +129,55 @@ class ProfileProcessor:
     def _reset(self) -> None:
         self._scan = None
         self._scan_mode = ""
+        self._rows = []
         self._last_enc = None
         self.version += 1
 
     # ---- per frame (any thread)
     def feed(self, frame: Any) -> None:
-        from core.laser.profile import reconstruct_profile
+        from core.errors import InputError
+        from core.laser.live import ProfileRow
         from core.laser.stripe import extract_stripe
 
         meta = frame.meta or {}
-        if self.plane is None and self.auto_sim and meta.get("scene") in SIM_SCENES:
-            self._configure_sim()
-        t0 = time.perf_counter()
-        st = extract_stripe(frame.image)
-        t1 = time.perf_counter()
-        with self._lock:
-            camera, plane, T = self.camera, self.plane, self.T_cam_sensor
-        prof = None
-        if camera is not None and plane is not None and len(st):
-            h, w = frame.image.shape[:2]
-            if (w, h) == camera.size:
-                prof = reconstruct_profile(camera, plane, st, T)
-                self.errors = ""
-            else:
-                self.errors = (f"The images are {w}x{h} px but the camera calibration is for "
-                               f"{camera.size[0]}x{camera.size[1]} px.")
-        t2 = time.perf_counter()
-        placed = None
+        lp = self.pipeline.process(frame) if self.pipeline is not None else None
+        prof = placed = None
         mode = ""
-        if prof is not None and len(prof):
+        if lp is None:
+            # not measured (no calibration for this source): the stripe only
+            t0 = time.perf_counter()
+            try:
+                st = extract_stripe(frame.image)
+            except InputError as exc:
+                self.errors = str(exc)
+                return
+            stripe_ms, profile_ms = 1e3 * (time.perf_counter() - t0), 0.0
+            self.errors = getattr(self.pipeline, "frame_problem", "") if self.pipeline is not None else ""
+        else:
+            st, prof = lp.stripe, lp.profile
+            stripe_ms, profile_ms = lp.stripe_ms, lp.profile_ms
+            self.errors = ""
+            cal = lp.meta.get("calibration")
             with self._lock:
-                mode = self._pick_mode(meta)
-                if mode:
-                    placed = self._add(prof, meta, frame, mode)
+                if cal is not self._cal:
+                    self._cal = cal
+                    self._reset()
+                if len(prof):
+                    mode = self._pick_mode(meta)
+                    if mode:
+                        placed = self._add(prof, meta, frame, mode)
+                        enc = meta.get("encoder_mm")
+                        self._rows.append(ProfileRow.from_live(
+                            lp, float(enc) if isinstance(enc, (int, float)) else None, meta.get("T_base_flange"),
+                            float(frame.t_s)))
+                        if len(self._rows) > self.max_rows:
+                            del self._rows[0]
         with self._lock:
             self._latest = {"index": frame.index, "uv": st.uv, "flags": st.flags, "n": len(st),
                             "profile_sensor": None if prof is None else prof.points_sensor,
-                            "profile_scan": placed, "stripe_ms": 1e3 * (t1 - t0), "profile_ms": 1e3 * (t2 - t1),
+                            "profile_scan": placed, "stripe_ms": stripe_ms, "profile_ms": profile_ms,
                             "mode": mode, "channel": st.channel}
             self.version += 1
-
-    def _configure_sim(self) -> None:
-        from core.laser.plane import LightPlane
-        from core.sim.profile_sensor import ProfileSensorRig
-
-        rig = ProfileSensorRig()
-        n, d = rig.light_plane_cam()
-        self.configure(rig.camera, LightPlane(n, d), None,
-                       "simulator's exact camera and light plane (no calibration saved)")
 
     def _pick_mode(self, meta: dict) -> str:
         pref = self.mode_pref
@@ -143,16 +192,23 @@ class ProfileProcessor:
             return "robot"
         return "encoder" if meta.get("encoder_mm") is not None else "speed"
 
-    def _add(self, prof, meta: dict, frame: Any, mode: str) -> np.ndarray:
+    def _assembler(self, mode: str):
         from core.laser.scan import ScanAssembler
+        from core.laser.profile import sensor_frame
 
+        cal = self._cal
+        return ScanAssembler(sensor_frame(cal.plane), mode=mode, speed_mm_s=self.speed_mm_s,
+                             T_flange_cam=cal.T_flange_cam, max_points=self.max_points)
+
+    def _add(self, prof, meta: dict, frame: Any, mode: str) -> np.ndarray:
         enc = meta.get("encoder_mm")
         if mode == "encoder" and self._last_enc is not None and enc is not None and float(enc) < self._last_enc - 1e-6:
             self._scan = None  # the pass restarted
+            self._rows = []
         if self._scan is None or self._scan_mode != mode:
-            self._scan = ScanAssembler(self.T_cam_sensor, mode=mode, speed_mm_s=self.speed_mm_s,
-                                       T_flange_cam=self.T_flange_cam, max_points=self.max_points)
+            self._scan = self._assembler(mode)
             self._scan_mode = mode
+            self._rows = []
         if enc is not None:
             self._last_enc = float(enc)
         return self._scan.add(prof, meta, t_s=frame.t_s, index=frame.index)
@@ -170,6 +226,42 @@ class ProfileProcessor:
         with self._lock:
             return (self._scan_mode, self._scan.n_profiles) if self._scan is not None else ("", 0)
 
+    def snapshot(self) -> dict | None:
+        """What "Save scan" needs, copied under the lock: rows, a fresh assembler of the same
+        settings, the calibration and the scan mode; None when nothing was scanned."""
+        with self._lock:
+            if self._scan is None or not self._rows or self._cal is None:
+                return None
+            return {"rows": list(self._rows), "assembler": self._assembler(self._scan_mode), "calibration": self._cal,
+                    "mode": self._scan_mode}
+
+
+def save_scan_session(snapshot: dict, folder: str | Path, source: str, calibrations: dict, catalog: Any,
+                      method: str = "model", progress: Any = None) -> dict:
+    """Worker: assemble (with repair) and write a scan session; returns a summary for the page."""
+    from core.laser.live import assemble_scan, repair_geometry_for
+    from core.progress import report
+
+    write, analyse, why = scan_session_api()
+    if write is None:
+        from core.errors import InputError
+
+        raise InputError(f"The scan cannot be saved: {why}.")
+    cal = snapshot["calibration"]
+    scan = assemble_scan(snapshot["rows"], snapshot["assembler"], dx_mm=SAVE_DX_MM, method=method,
+                         geometry=repair_geometry_for(cal), progress=progress)
+    report(progress, 0.85, "roughness report")
+    frame = "base" if snapshot["mode"] == "robot" else "sensor"
+    notes = (f"Measured with {cal.describe()}. {scan.n_profiles} profiles, {scan.n_lost} lost grid points, "
+             f"{scan.n_repaired} repaired ({method}); scan from {snapshot['mode']}.")
+    session = write(folder, scan.heightmap, points=scan.points, repaired=scan.repaired, source=source,
+                    calibrations=calibrations, frame=frame, intensity=scan.intensity,
+                    repaired_mask=scan.repaired_mask, catalog=catalog, analyse=analyse is not None, notes=notes)
+    report(progress, 1.0, "saved")
+    return {"folder": str(session.folder), "summary": session.summary, "points": int(len(scan.points)),
+            "repaired": scan.n_repaired, "lost": scan.n_lost, "analysis_error": session.manifest.get("analysis_error"),
+            "report": session.report is not None}
+
 
 class ProfileModePage(QWidget):
     """The Profile inspect mode (see the module docstring)."""
@@ -178,7 +270,13 @@ class ProfileModePage(QWidget):
         super().__init__(parent)
         self.setObjectName("profileMode")
         self.context = context
-        self.proc = ProfileProcessor()
+        from app.live.laser_processor import laser_pipeline
+
+        self.pipeline = laser_pipeline(context)
+        self.proc = ProfileProcessor(self.pipeline)
+        self._saving = False
+        self.last_saved: dict | None = None
+        self._message_until = 0.0
         self._shown_version = -1
         self._scene_version = -1
         self._hm_time = 0.0
@@ -193,6 +291,7 @@ class ProfileModePage(QWidget):
         if hasattr(context, "calibration_changed"):
             context.calibration_changed.connect(lambda kind: self.resolve_calibration()
                                                 if kind in ("camera", "light_plane", "hand_eye") else None)
+        self._update_save_button()
         self._timer = QTimer(self)
         self._timer.setInterval(VIEW_UPDATE_MS)
         self._timer.timeout.connect(self.update_views)
@@ -227,6 +326,9 @@ class ProfileModePage(QWidget):
         self.heightmap_box.setToolTip("show the regular height map (0.2 mm grid) instead of the points")
         self.heightmap_box.toggled.connect(lambda _v: self._invalidate_scene())
         bl.addWidget(self.heightmap_box)
+        self.save_button = QPushButton("Save scan\u2026")
+        self.save_button.clicked.connect(self._save_dialog)
+        bl.addWidget(self.save_button)
         self.sim_button = QPushButton("Simulated cell")
         self.sim_button.setToolTip("run the simulated profile sensor over a weld bead")
         self.sim_button.clicked.connect(lambda: self.context.request_source("sim:cell"))
@@ -257,39 +359,21 @@ class ProfileModePage(QWidget):
 
     # ------------------------------------------------------------------ calibration
     def resolve_calibration(self) -> None:
-        """Load the camera, light-plane and hand-eye files from the context (checked together)."""
-        from core.errors import WeldscopeError
-
-        cam, plane, T_fc, note = None, None, None, ""
-        try:
-            cam = self.context.load_camera() if hasattr(self.context, "load_camera") else None
-            lp_path = self.context.calibration_path("light_plane") if hasattr(self.context, "calibration_path") else None
-            if cam is not None and lp_path is not None:
-                from core.laser.plane_file import load_light_plane
-
-                plane = load_light_plane(lp_path, camera=cam).plane
-                note = f"calibration: {lp_path.name} with the saved camera calibration"
-            he = self.context.calibration_path("hand_eye") if hasattr(self.context, "calibration_path") else None
-            if he is not None:
-                try:
-                    from core.calib.hand_eye_file import load_hand_eye
-
-                    T_fc = getattr(load_hand_eye(he), "T_flange_cam", None)
-                except Exception:  # noqa: BLE001 - robot scans just stay unavailable
-                    T_fc = None
-        except WeldscopeError as exc:
-            note = f"calibration problem: {exc}"
-            cam, plane = None, None
-        if plane is None:
-            self.proc.auto_sim = True
-            self.proc.configure(None, None, None, "")
-            self.calibration_note = note or ("No light-plane calibration: the stripe is shown; for 3-D profiles calibrate "
-                                             "the camera and the light plane (on the simulated cell the simulator's "
-                                             "exact calibration is used).")
+        """The calibration is the shared pipeline's (camera, light-plane and hand-eye files, checked
+        together; the simulator nominal on simulated laser scenes without files): follow it."""
+        self.proc.calibration_changed()
+        pipe = self.pipeline
+        if pipe.files_profiler is not None:
+            note = f"calibration: {pipe.files_profiler.calibration.label} with the saved camera calibration"
+            if pipe.calibration_problem:
+                note += f" ({pipe.calibration_problem})"
+        elif pipe.calibration_problem:
+            note = f"calibration problem: {pipe.calibration_problem}"
         else:
-            self.proc.auto_sim = False
-            self.proc.configure(cam, plane, T_fc, note)
-            self.calibration_note = note
+            note = ("No light-plane calibration: the stripe is shown; for 3-D profiles calibrate the camera and the "
+                    "light plane (on the simulated cell the simulator nominal calibration - its exact camera and "
+                    "light plane - is used).")
+        self.calibration_note = note
         self._invalidate_scene()
 
     # ------------------------------------------------------------------ actions
@@ -303,6 +387,87 @@ class ProfileModePage(QWidget):
 
     def _invalidate_scene(self) -> None:
         self._scene_version = -1
+
+    # ------------------------------------------------------------------ save
+    def _update_save_button(self) -> None:
+        write, _analyse, why = scan_session_api()
+        if write is None:
+            self.save_button.setEnabled(False)
+            self.save_button.setToolTip(f"Not available: {why}.")
+            return
+        has = self.proc.scan_info()[1] > 0
+        self.save_button.setEnabled(has and not self._saving)
+        self.save_button.setToolTip("Save the scan (points, repaired lost columns, height map, roughness report) as a "
+                                    "scan session in the data folder; it is listed in Review"
+                                    if has else "Nothing to save yet: scan a part first")
+
+    def default_scan_folder(self) -> Path:
+        from core.io.scan_session import new_scan_folder
+
+        runner = getattr(self.context, "source_runner", None)
+        name = (getattr(runner, "source_name", "") or getattr(self.context, "source_spec", "") or "scan")
+        return new_scan_folder(self.context.data_dir, name.replace("sim:", "sim-").split("/")[-1])
+
+    def _save_dialog(self) -> None:
+        folder = self.default_scan_folder()
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        path, _ = QFileDialog.getSaveFileName(self, "Save scan as a scan session (a new folder)", str(folder),
+                                              "Scan session folder (*)")
+        if path:
+            self.save_scan(path)
+
+    def save_scan(self, folder: str | Path, method: str = "model") -> bool:
+        """Write the scan so far as a scan session in ``folder`` (worker); False if nothing to save."""
+        from app.workers import run_task
+
+        write, _analyse, why = scan_session_api()
+        if write is None:
+            self.status_label.setText(f"Cannot save: {why}.")
+            self._message_until = time.monotonic() + 10.0
+            return False
+        snap = self.proc.snapshot()
+        if snap is None:
+            self.status_label.setText("Nothing to save yet: no profile was measured.")
+            self._message_until = time.monotonic() + 10.0
+            return False
+        runner = getattr(self.context, "source_runner", None)
+        source = (getattr(runner, "spec", "") if runner is not None else "") or getattr(self.context, "source_spec", "")
+        cal = snap["calibration"]
+        cals = {}
+        if not cal.nominal:
+            for kind in ("camera", "light_plane", "hand_eye"):
+                p = self.context.calibration_path(kind)
+                if p is not None and (kind != "hand_eye" or cal.T_flange_cam is not None):
+                    cals[kind] = p
+        catalog = Path(self.context.data_dir) / "catalog.sqlite"
+        self._saving = True
+        self.last_saved = None
+        self._update_save_button()
+        self.stats_label.setText(f"saving {len(snap['rows'])} profiles\u2026")
+        run_task(self, save_scan_session, snap, str(folder), source, cals, catalog, method,
+                 on_done=self._on_saved, on_error=self._on_save_error)
+        return True
+
+    def _on_saved(self, info: dict) -> None:
+        self._saving = False
+        self.last_saved = info
+        extra = f"; report not written: {info['analysis_error']}" if info.get("analysis_error") else ""
+        msg = (f"Saved scan session {info['folder']}: {info['points']} points, {info['repaired']} of {info['lost']} "
+               f"lost points repaired; {info['summary']}{extra}")
+        self.status_label.setText(msg)
+        self.status_label.setStyleSheet("")
+        self._message_until = time.monotonic() + 15.0
+        if hasattr(self.context, "status_message"):
+            self.context.status_message.emit(msg)
+        self._update_save_button()
+
+    def _on_save_error(self, exc: BaseException, tb: str = "") -> None:
+        self._saving = False
+        self.last_saved = {"error": str(exc)}
+        self.status_label.setText(f"The scan was not saved: {exc}")
+        self.status_label.setStyleSheet("color: #ff6b6b;")
+        self._message_until = time.monotonic() + 30.0
+        self._update_save_button()
 
     # ------------------------------------------------------------------ frames
     def on_frame(self, frame: Any) -> None:
@@ -332,8 +497,10 @@ class ProfileModePage(QWidget):
         mode, n_prof = self.proc.scan_info()
         label = self.proc.label or self.calibration_note
         err = self.proc.errors
-        self.status_label.setText((err + "  " if err else "") + label)
-        self.status_label.setStyleSheet("color: #ff6b6b;" if err else "")
+        if not self._saving and time.monotonic() >= self._message_until:
+            self.status_label.setText((err + "  " if err else "") + label)
+            self.status_label.setStyleSheet("color: #ff6b6b;" if err else "")
+        self._update_save_button()
         if r is not None:
             self.stats_label.setText(f"stripe {r['stripe_ms']:.1f} ms, profile {r['profile_ms']:.1f} ms | "
                                      f"scan: {mode or '-'}, {n_prof} profiles")

@@ -10,10 +10,18 @@ Sources of profiles:
 - "Simulated pass": a graded weld bead (smooth -> rough -> very rough, ``core.sim.specimens``)
   with stripe loss from ambient light and glints, scanned at ``SIM_SPEED_MM_S``; lost points are
   repaired by the chosen method before the roughness analysis;
-- "Live source": the active source's frames; a frame's 3-D points (``meta["scan_points_mm"]``,
-  else the simulator's ``truth.profile_work_mm``) are resampled onto a fixed x grid, one row per
-  frame. The profile pitch along the weld must be fine enough for the cut-off (5 rows per
-  cut-off), else the page says so and shows the scan only;
+- "Live source": the active source's frames as **measured** by the shared live laser pipeline
+  (``app.live.laser_processor``; in the reader thread, every frame, also those the display
+  drops): each frame's per-column profile ``meta["profile"]`` (sensor-frame x, z, intensity,
+  stripe flags) is resampled onto a fixed x grid, one row per frame, placed along the weld by
+  ``encoder_mm``. Lost columns (flag 8: no stripe centre, or a doubled line) are repaired by
+  the chosen method - "model" is paper 001's, with the measured stripe intensity and the rig's
+  geometry from the calibration - and drawn red; they never count as measured. Frames of another
+  measuring pipeline that only carry ``meta["scan_points_mm"]`` are used too (without intensity:
+  no model repair). The simulator's ground truth is never used here. The profile pitch along
+  the weld must be fine enough for the cut-off (5 rows per cut-off), else the page says so and
+  shows the scan only. When measured frames arrive and no pass was started, a live pass starts
+  by itself;
 - "Open height map...": a whole map file (.npy/.csv/.x3p), analysed segment by segment.
 
 Heavy work (simulation, repair, segment figures) runs in a worker (``app.workers.run_task``), one
@@ -22,6 +30,8 @@ task at a time; the GUI thread only paints.
 from __future__ import annotations
 
 import dataclasses
+import threading
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -39,6 +49,8 @@ SCENE_UPDATE_MS = 250
 REPAIRED_COLOUR = "#ff3030"
 PENDING_COLOUR = "#8a949e"
 DISPLAY_STRIDE = 2
+LIVE_DX_MM = 0.05          #: x grid of live rows (the grading's spacing)
+MAX_FILL_ROWS = 200        #: at most this many missing rows (encoder jumps) are filled with NaN
 
 
 def _grading():
@@ -168,6 +180,16 @@ class SurfacePage(QWidget):
         self._view_pending = True
         self._extent: tuple[np.ndarray, np.ndarray] | None = None
         self._seed = 0
+        self._auto_live = True               # start a live pass by itself on the first measured frame
+        self._live_collect = False           # the reader thread collects rows (set on the GUI thread)
+        self._live_lock = threading.Lock()
+        self._live_rows: deque = deque()
+        self._live_stats = {"rows": 0, "lost": 0, "points": 0}
+        self._live_geometry = None
+        self._live_calibration = ""
+        from app.live.laser_processor import laser_pipeline
+
+        self.pipeline = laser_pipeline(context)
 
         lay = QVBoxLayout(self)
         bar = QHBoxLayout()
@@ -212,10 +234,19 @@ class SurfacePage(QWidget):
         self.stop_button.clicked.connect(self.stop_pass)
         self.open_button.clicked.connect(self._open_map_dialog)
         context.frame_arrived.connect(self.on_frame)
+        runner = getattr(context, "source_runner", None)
+        self._fed_by_runner = runner is not None and hasattr(runner, "add_processor")
+        if self._fed_by_runner:
+            runner.add_processor(self._collect)      # every frame, in the reader thread
+        self.live_timer = QTimer(self)
+        self.live_timer.setInterval(TICK_MS)
+        self.live_timer.timeout.connect(self._drain_live)
+        self.live_timer.start()
         self.stop_button.setEnabled(False)
 
     # ---------------------------------------------------------------- pass control
     def start_pass(self) -> None:
+        self._auto_live = False
         self.stop_pass()
         self._extent = None
         self._view_pending = True
@@ -230,7 +261,13 @@ class SurfacePage(QWidget):
             self._live = True
             self._live_grid = None
             self._live_last_y = None
-            self.status.setText("Waiting for frames from the live source\u2026")
+            self._live_first = None
+            self._live_stats = {"rows": 0, "lost": 0, "points": 0}
+            with self._live_lock:
+                self._live_rows.clear()
+            self._live_collect = True
+            self.status.setText("Waiting for measured frames from the live source\u2026 "
+                                f"({self.pipeline.status_text()})")
             return
         from app.workers import run_task
 
@@ -242,6 +279,7 @@ class SurfacePage(QWidget):
     def stop_pass(self) -> None:
         self.timer.stop()
         self._live = False
+        self._live_collect = False
         self.start_button.setEnabled(True)
         self.stop_button.setEnabled(False)
 
@@ -256,7 +294,7 @@ class SurfacePage(QWidget):
         self.model = PassModel(scan.x_mm, dy, self.method_box.currentText(), self.grading,
                                geometry=RepairGeometry(**dataclasses.asdict(scan.geometry)))
         self.rows_per_tick = max(1, int(round(SIM_SPEED_MM_S * TICK_MS / 1000.0 / dy)))
-        zt = scan.truth.z_mm
+        zt = scan.z_mm
         self._extent = (np.array([scan.x_mm[0], scan.y_mm[0], float(np.nanmin(zt))]),
                         np.array([scan.x_mm[-1], scan.y_mm[-1], float(np.nanmax(zt))]))
         self.status.setText(f"Scanning at {SIM_SPEED_MM_S:g} mm/s: {scan.z_mm.shape[0]} profiles, "
@@ -298,7 +336,10 @@ class SurfacePage(QWidget):
         if new_segments:
             f = new_segments[-1]
             self.status.setText(f"Segment {f.index + 1} ({f.y0_mm:.1f}-{f.y1_mm:.1f} mm): Sa {f.Sa_um:.1f} um, "
-                                f"DTC {f.dtc:.0f}, grade {f.grade or 'not graded'}")
+                                f"DTC {f.dtc:.0f}, grade {f.grade or 'not graded'}"
+                                + (f"   |   {self.live_summary()}" if self._live else ""))
+        elif self._live and self.model is not None and self.model.analyse:
+            self.status.setText(self.live_summary())
         self._dirty = True
         if self.model is not None and self.scan is not None and self._fed >= self.scan.z_mm.shape[0] and not self._pending:
             n_seg = len(self.model.segments)
@@ -313,47 +354,106 @@ class SurfacePage(QWidget):
         self.status.setText(f"Error: {exc}")
 
     # ---------------------------------------------------------------- live frames
+    def _collect(self, frame: Any) -> None:
+        """Per frame (reader thread, or GUI thread without a SourceRunner): the measured profile of
+        the frame (the shared laser pipeline measures it once) becomes a pending row."""
+        if not self._live_collect:
+            return
+        self.pipeline.process(frame)
+        row = live_row(frame)
+        if row is not None:
+            with self._live_lock:
+                self._live_rows.append(row)
+
     def on_frame(self, frame: Any) -> None:
-        if not self._live or not self.isVisible():
-            return
+        """GUI thread: collect (without a runner) and start a live pass by itself on measured frames."""
         meta = frame.meta or {}
-        pts = meta.get("scan_points_mm")
-        if pts is None:
-            pts = (meta.get("truth") or {}).get("profile_work_mm")
-        if pts is None:
+        if (self._auto_live and not self._live and not self._busy and self.model is None and self.isVisible()
+                and meta.get("profile") is not None):
+            self._auto_live = False
+            self.source_box.setCurrentIndex(1)
+            self.start_pass()
+        if not self._fed_by_runner:
+            self._collect(frame)
+            self._drain_live()
+
+    def _drain_live(self) -> None:
+        """GUI thread (timer): pending rows -> resampled, repaired and analysed rows (worker)."""
+        if not self._live:
             return
-        pts = np.asarray(pts, float).reshape(-1, 3)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        if len(pts) < 10:
+        with self._live_lock:
+            rows = list(self._live_rows)
+            self._live_rows.clear()
+        for y, x, z, inten, flags, cal in rows:
+            self._add_live_row(y, x, z, inten, flags, cal)
+
+    def _add_live_row(self, y: float, x: np.ndarray, z: np.ndarray, inten: np.ndarray | None, flags: np.ndarray,
+                      calibration: str) -> None:
+        from core.laser.live import FLAG_LOST
+
+        meas = np.isfinite(z) & np.isfinite(x) & ((flags & FLAG_LOST) == 0)
+        if np.count_nonzero(meas) < 10:
             return
-        y = float(meta.get("encoder_mm", np.median(pts[:, 1])))
         if self._live_grid is None:
-            lo, hi = np.percentile(pts[:, 0], [1, 99])
-            self._live_grid = np.arange(lo, hi, 0.05)
+            lo, hi = np.percentile(x[meas], [1, 99])
+            self._live_grid = np.arange(lo, hi, LIVE_DX_MM)
+            self._live_calibration = calibration
         if self._live_last_y is not None and y <= self._live_last_y:
             return
         if self.model is None:
             if self._live_last_y is None:
                 self._live_last_y = y
-                self._live_first = pts
+                self._live_first = (x, z, inten, flags)
                 return
             dy = y - self._live_last_y
-            self.model = PassModel(self._live_grid, dy, "none", self.grading)
+            method = self.method_box.currentText()
+            self.model = PassModel(self._live_grid, dy, method, self.grading, geometry=self._repair_geometry())
             if 0.8 / dy < 5:
                 self.model.analyse = False
                 self.status.setText(f"Live profiles are {dy:.2f} mm apart along the weld; the 0.8 mm cut-off needs "
                                     f"at most 0.16 mm. Showing the scan only (slow down or raise the frame rate).")
-            self._queue(self._resample(self._live_first)[None, :], None, None)
+            self._queue_live(*self._live_first)
+        else:
+            gap = int(round((y - self._live_last_y) / self.model.dy)) - 1
+            for _ in range(min(max(gap, 0), MAX_FILL_ROWS)):      # frames missing along the weld: empty rows
+                self._queue(np.full((1, self._live_grid.size), np.nan), None, None)
         self._live_last_y = y
-        self._queue(self._resample(pts)[None, :], None, None)
+        self._queue_live(x, z, inten, flags)
 
-    def _resample(self, pts: np.ndarray) -> np.ndarray:
-        o = np.argsort(pts[:, 0])
-        x, z = pts[o, 0], pts[o, 2]
-        row = np.interp(self._live_grid, x, z, left=np.nan, right=np.nan)
-        gap = np.interp(self._live_grid, x[1:], np.diff(x)) > 0.5
-        row[gap] = np.nan
-        return row
+    def _queue_live(self, x, z, inten, flags) -> None:
+        from core.laser.live import resample_profile
+
+        zr, ir, usable, lost = resample_profile(x, z, inten if inten is not None else np.full(len(x), np.nan), flags,
+                                                self._live_grid)
+        st = self._live_stats
+        st["rows"] += 1
+        st["lost"] += int(lost.sum())
+        st["points"] += int(lost.sum() + np.isfinite(zr).sum())
+        if inten is None:
+            self._queue(zr[None, :], None, None)
+        else:
+            self._queue(zr[None, :], ir[None, :], usable[None, :])
+
+    def _repair_geometry(self):
+        """The repair's rig geometry from the calibration that measured the live frames."""
+        from core.laser.live import repair_geometry_for
+        from core.laser.repair import RepairGeometry
+
+        cal = self.pipeline.last_laser_calibration
+        return repair_geometry_for(cal) if cal is not None else RepairGeometry()
+
+    def live_summary(self) -> str:
+        """"N profiles, lost L % of the stripe, R % of it repaired" for the status line."""
+        from core.laser.repair import REPAIRED
+
+        st = self._live_stats
+        n_rep = int(sum(int(np.count_nonzero(r == REPAIRED)) for r in self.model.status_rows)) if self.model else 0
+        lost = st["lost"]
+        text = (f"Live: {st['rows']} measured profiles, {100.0 * lost / max(st['points'], 1):.1f} % of the stripe lost, "
+                f"{n_rep} of {lost} lost points repaired ({self.model.method if self.model else '-'})")
+        if self._live_calibration:
+            text += f" - {self._live_calibration}"
+        return text
 
     # ---------------------------------------------------------------- files
     def _open_map_dialog(self) -> None:
@@ -420,11 +520,48 @@ class SurfacePage(QWidget):
     def shutdown(self) -> None:
         self.timer.stop()
         self.scene_timer.stop()
+        self.live_timer.stop()
         self._live = False
+        self._live_collect = False
+        runner = getattr(self.context, "source_runner", None)
+        if self._fed_by_runner and runner is not None:
+            runner.remove_processor(self._collect)
 
     def closeEvent(self, event) -> None:  # noqa: N802
         self.shutdown()
         super().closeEvent(event)
+
+
+def live_row(frame: Any) -> tuple | None:
+    """(y_mm, x_mm, z_mm, intensity or None, flags, calibration) of a frame's measured profile, or None.
+
+    From ``meta["profile"]`` (the live laser pipeline: per column, sensor frame), else from
+    ``meta["scan_points_mm"]`` of another measuring pipeline (x, z of the points, no intensity).
+    y is ``encoder_mm``, else the median y of the scan points. Never the simulator's truth."""
+    meta = frame.meta or {}
+    prof = meta.get("profile")
+    pts = meta.get("scan_points_mm")
+    enc = meta.get("encoder_mm")
+    y = float(enc) if isinstance(enc, (int, float)) else None
+    if isinstance(prof, dict) and prof.get("x_mm") is not None and prof.get("z_mm") is not None:
+        x = np.asarray(prof["x_mm"], float).reshape(-1)
+        z = np.asarray(prof["z_mm"], float).reshape(-1)
+        inten = prof.get("intensity")
+        inten = np.asarray(inten, float).reshape(-1) if inten is not None else None
+        flags = np.asarray(prof.get("flags", np.zeros(len(x))), np.int64).reshape(-1)
+        cal = str(prof.get("calibration") or "")
+        if y is None and pts is not None and len(pts):
+            y = float(np.median(np.asarray(pts, float).reshape(-1, 3)[:, 1]))
+        return None if y is None else (y, x, z, inten, flags, cal)
+    if pts is None:
+        return None
+    pts = np.asarray(pts, float).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) < 10:
+        return None
+    if y is None:
+        y = float(np.median(pts[:, 1]))
+    return y, pts[:, 0], pts[:, 2], None, np.zeros(len(pts), np.int64), ""
 
 
 def _process_chunks(model: PassModel, parts: list, finish: bool) -> list:
