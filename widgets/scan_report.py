@@ -149,10 +149,10 @@ class ScanReport(QWidget):
         if report.get("grade_basis"):
             parts.append(f"grade: {report['grade_basis']}")
         if counts and any(counts.values()):
-            parts.append(" \u00b7 ".join(f"{lab} {counts.get(lab, 0)}" for lab in labels or counts))
+            parts.append("segments: " + " \u00b7 ".join(f"{lab} {counts.get(lab, 0)}" for lab in labels or counts))
         elif n_seg:
             parts.append(f"{n_seg} segments")
-        self.basis_label.setText("   ".join(parts))
+        self.basis_label.setText("\n".join(parts))
         s = report.get("settings") or {}
         bits = [f"cut-off {report.get('cutoff_mm', s.get('cutoff_x_mm', 0)):g} mm"]
         if s.get("evaluated_shape"):

@@ -137,8 +137,15 @@ def register_calibrate(sub) -> None:
     p.add_argument("--out", required=True, help="hand-eye file to write (versioned JSON)")
     p.add_argument("--simulate", metavar="DIR", default=None,
                    help="write a simulated session (images, poses.csv, camera.json) into DIR first and use it")
+    p.add_argument("--max-uncertainty-mm", type=float, default=None,
+                   help="refuse when the estimated 1-sigma position uncertainty of the result exceeds this (mm, default "
+                        "0.3)")
+    p.add_argument("--max-uncertainty-deg", type=float, default=None,
+                   help="refuse when the estimated 1-sigma rotation uncertainty of the result exceeds this (deg, default "
+                        "0.06)")
     p.add_argument("--force", action="store_true",
-                   help="write the file even when the residuals are far above the noise (not recommended)")
+                   help="write the file even when the result is not trustworthy (residuals far above the noise, too "
+                        "uncertain); not recommended")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -159,16 +166,30 @@ def _summary(res, out: Path, session: LoadedSession) -> dict:
         name: np.asarray(res.T_X).round(6).tolist(), "residuals": res.residuals.to_dict(),
         "candidates": cands, "skipped_views": session.skipped, "unused_images": session.unused_images,
         "pose_diversity": res.diversity.to_dict(), "notes": res.notes,
+        "uncertainty": None if res.uncertainty is None else res.uncertainty.to_dict(),
+        "position_scale": res.position_scale, "acceptable": res.acceptable, "problems": list(res.problems),
     }
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an --out that cannot be written before the (long) solve."""
+    if out.is_dir():
+        raise InputError(f"--out {out} is a folder; give a file name, e.g. {out / 'handeye.json'}.")
+    if not out.parent.exists():
+        raise InputError(f"--out {out}: the folder {out.parent} does not exist; create it or choose another place.")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise InputError(f"--out {out}: {out.parent} is not a folder.")
 
 
 def run(args) -> int:
     from calibration_targets.spec import find_target
     from core.calib.camera_file import load_camera_calibration
-    from core.calib.hand_eye import calibrate_hand_eye
+    from core.calib.hand_eye import MAX_UNCERTAINTY_DEG, MAX_UNCERTAINTY_MM, calibrate_hand_eye
+    from core.calib.pose_diversity import MIN_POSES
     from core.calib.hand_eye_file import result_to_dict, save_hand_eye
     from core.calib.robot_poses import pose_to_T
 
+    _check_out(Path(args.out))
     if args.simulate:
         paths = write_simulated_session(args.simulate, args.pose_format, setup=args.setup, target=args.target)
         args.camera = args.camera or str(paths["camera"])
@@ -188,20 +209,31 @@ def run(args) -> int:
         except ValueError:
             raise InputError(f"--tcp '{args.tcp}' must be comma-separated numbers in the {args.pose_format} format.") from None
     session = load_session(camera, args.images, args.poses, args.pose_format, spec)
-    if len(session.views) < 3:
+    n_rows = len(session.views) + len(session.skipped)
+    if len(session.views) < MIN_POSES:
         raise CalibrationError(
-            f"The board was found in only {len(session.views)} image(s) listed in {args.poses}; hand-eye needs at least 5. "
-            + " ".join(session.skipped[:5])
+            f"The board was found in only {len(session.views)} of the {n_rows} images listed in {args.poses} "
+            f"({len(session.skipped)} skipped); hand-eye needs at least {MIN_POSES} poses (10 or more recommended). "
+            + " ".join(session.skipped[:5]) + (" ..." if len(session.skipped) > 5 else "")
         )
-    res = calibrate_hand_eye(session.T_base_flange, session.views, camera, setup=args.setup,
-                             pose_sigma_mm=args.pose_noise_mm, pose_sigma_deg=args.pose_noise_deg)
+    try:
+        res = calibrate_hand_eye(
+            session.T_base_flange, session.views, camera, setup=args.setup,
+            pose_sigma_mm=args.pose_noise_mm, pose_sigma_deg=args.pose_noise_deg,
+            max_uncertainty_mm=MAX_UNCERTAINTY_MM if args.max_uncertainty_mm is None else args.max_uncertainty_mm,
+            max_uncertainty_deg=MAX_UNCERTAINTY_DEG if args.max_uncertainty_deg is None else args.max_uncertainty_deg)
+    except CalibrationError as exc:
+        if session.skipped:
+            raise CalibrationError(f"{exc} ({len(session.skipped)} of the {n_rows} images were skipped: "
+                                   + "; ".join(session.skipped[:3]) + ")") from None
+        raise
     res.notes[:0] = [f"skipped {s}" for s in session.skipped]
     if not res.acceptable and not args.force:
         raise CalibrationError(
-            f"Nothing was written: the best result ({res.method}) leaves residuals of {res.residuals.rms_px:.1f} px / "
-            f"{res.residuals.rms_mm:.1f} mm, {res.residuals.score:.0f}x the expected noise. Check --pose-format "
-            f"(this run: {args.pose_format}), that angles are in degrees, and that each row of {args.poses} names "
-            "the image taken at that pose. Use --force to write it anyway."
+            f"Nothing was written: the result ({res.method}) is not trustworthy. " + " ".join(res.problems) +
+            (f" Check --pose-format (this run: {args.pose_format}) and that each row of {args.poses} names the image "
+             "taken at that pose." if res.residuals.score > 10 else "") +
+            " Use --force to write it anyway."
         )
     doc = result_to_dict(res, camera, pose_format=args.pose_format,
                          inputs={"camera": args.camera, "images": args.images, "poses": args.poses, "target": spec.label()},
@@ -225,6 +257,12 @@ def run(args) -> int:
     print(f"{name} (mm):")
     for row in T:
         print("  " + " ".join(f"{v:11.5f}" for v in row))
+    if res.uncertainty is not None:
+        u = res.uncertainty
+        print(f"uncertainty (1 sigma): position +-{u.position_mm:.3f} mm (x, y, z: "
+              + ", ".join(f"{v:.3f}" for v in u.sigma_mm) + f"), rotation +-{u.rotation_deg:.4f} deg")
+    if not res.acceptable:
+        print("NOT TRUSTWORTHY (written because of --force): " + " ".join(res.problems))
     for n in res.notes:
         print(f"note: {n}")
     return 0

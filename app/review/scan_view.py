@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QFrame, QHBoxLayout, QLabel, QPushButton,
                                QScrollArea, QSplitter, QVBoxLayout, QWidget)
 
@@ -162,6 +162,7 @@ class ScanView(QWidget):
         scroll.setWidgetResizable(True)
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(self.report)          # never squeezed below its text: scrolls instead
+        self.report_scroll = scroll
         rl.addWidget(scroll, 1)
         right.addWidget(rep_col)
         self.plot = SegmentPlot()
@@ -173,7 +174,6 @@ class ScanView(QWidget):
         right.setCollapsible(0, False)
         right.setCollapsible(1, False)
         self.right_split = right
-        self._sized = False
         self.hsplit.addWidget(right)
         self.hsplit.setStretchFactor(0, 11)
         self.hsplit.setStretchFactor(1, 9)
@@ -282,12 +282,35 @@ class ScanView(QWidget):
         self._draw_scene(refit=True)
         self.status.setText("")
         self._update_buttons()
-        if not self._sized:          # the report gets the height its text needs, the plot the rest
-            total = sum(self.right_split.sizes())
-            if total > 200:
-                want = min(self.report.sizeHint().height() + 44, int(0.6 * total))
-                self.right_split.setSizes([want, total - want])
-                self._sized = True
+        QTimer.singleShot(0, self._fit_report_height)
+
+    def _fit_report_height(self) -> None:
+        """Give the report the height its text needs at its width (the segment plot gets the rest)."""
+        total = sum(self.right_split.sizes())
+        if total < 200 or self.report.width() < 50:
+            return
+        h = self.report.heightForWidth(self.report.width())
+        h = h if h > 0 else self.report.sizeHint().height()
+        bar = self.right_split.widget(0).layout().itemAt(0).sizeHint().height()
+        want = min(h + bar + 14, int(0.62 * total))
+        self.right_split.setSizes([want, total - want])
+        QTimer.singleShot(0, self._grow_report_if_scrolling)
+
+    def _grow_report_if_scrolling(self) -> None:
+        """Wrapped labels make the first estimate short: grow by what the scroll bar still hides."""
+        extra = self.report_scroll.verticalScrollBar().maximum()
+        if extra <= 0:
+            return
+        sizes = self.right_split.sizes()
+        total = sum(sizes)
+        want = min(sizes[0] + extra + 4, int(0.62 * total))
+        if want > sizes[0]:
+            self.right_split.setSizes([want, total - want])
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().resizeEvent(event)
+        if self.data is not None:
+            QTimer.singleShot(0, self._fit_report_height)
 
     def _fill_plot(self, report: dict | None) -> None:
         self.plot.clear()
@@ -386,9 +409,11 @@ class ScanView(QWidget):
                 scene.set_points("scan", d.xyz[ok], scalars=d.height[ok], point_size=3, cmap="viridis",
                                  clim=(lo, hi if hi > lo else lo + 1e-6), show_scalar_bar=True,
                                  scalar_bar_args=self._bar_args("height (mm)"))
-            self.legend.setText(f"Colour: height (mm) \u00b7 <span style='color:{REPAIRED_COLOUR}'>\u25cf</span> repaired "
-                                f"points ({int(rep.sum()):,}) \u00b7 {len(d.xyz):,} of {d.n_points_total:,} points shown "
-                                f"(from the {d.points_from}) \u00b7 heights \u00d7{self.z_scale:g}")
+            known = d.session.repaired is not None or d.session.repaired_mask is not None
+            rep_txt = (f"<span style='color:{REPAIRED_COLOUR}'>\u25cf</span> repaired points ({int(rep.sum()):,})"
+                       if known else "no repair information stored")
+            self.legend.setText(f"Colour: height (mm) \u00b7 {rep_txt} \u00b7 {len(d.xyz):,} of {d.n_points_total:,} "
+                                f"points shown (from the {d.points_from}) \u00b7 heights \u00d7{self.z_scale:g}")
         if rep.any():
             scene.set_points("repaired", d.xyz[rep], color=REPAIRED_COLOUR, point_size=4)
         if refit and len(d.xyz):

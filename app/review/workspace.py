@@ -96,6 +96,7 @@ class ReviewWorkspace(QWidget):
         bl.addWidget(title)
         self.count_label = QLabel("")
         self.count_label.setObjectName("pageSubtitle")
+        self.count_label.setMinimumWidth(self.count_label.fontMetrics().horizontalAdvance("0000 sessions") + 12)
         bl.addWidget(self.count_label)
         bl.addStretch(1)
         self.refresh_button = QPushButton("\u21bb  Refresh")

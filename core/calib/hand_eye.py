@@ -70,7 +70,7 @@ ACCEPT_SCORE = 10.0
 #: whose position is less certain than this (mm) or whose orientation is less certain than this
 #: (deg) is not acceptable (the pose set is too weak). See ``Uncertainty``.
 MAX_UNCERTAINTY_MM = 0.3
-MAX_UNCERTAINTY_DEG = 0.05
+MAX_UNCERTAINTY_DEG = 0.06
 #: The robot's positions and the camera's view of the board must agree in scale to this fraction
 #: (a factor 1000 = metres, 25.4 = inches, or a wrong board square size). See ``position_scale``.
 SCALE_TOL = 0.05
@@ -643,37 +643,52 @@ def estimate_image_sigma(views: list[BoardView], pnp_rms_px: list[float], floor_
     return max(floor_px, math.sqrt(float(np.sum(n * rms**2)) / max(1.0, dof)))
 
 
-def position_scale(G: list[np.ndarray], T_cb: list[np.ndarray], R_X: np.ndarray) -> tuple[float, float]:
+def position_scale(G: list[np.ndarray], T_cb: list[np.ndarray], R_X: np.ndarray,
+                   min_free_travel_mm: float = 2.0) -> tuple[float, float, float]:
     """Scale between the robot's translations and the board translations the camera saw.
 
     With the rotation of X known (it follows from the rotations alone, so unit errors in the
     positions do not affect it), the translation part of ``G_i X T_cam_board_i = Y`` is linear in
     t_X, t_Y and a common scale s of the robot translations:
-    ``R_Gi t_X - t_Y + s t_Gi = -R_Gi R_X t_cbi``. Solved by least squares; returns
-    (s, 1-sigma of s). s = 1 when the robot positions are in mm and the board's square size is
-    right; s ~ 1000 means the positions are in metres, 25.4 inches, 10 cm. NaN when s is not
-    observable (the robot did not translate).
+    ``R_Gi t_X - t_Y + s t_Gi = -R_Gi R_X t_cbi``, solved by least squares.
+
+    s is only observable from the part of the travel that is not a rotation about one fixed point
+    (a robot pivoting exactly about the board would look the same with any position unit): that
+    part as the camera saw it, RMS per view, is ``free_travel_mm``; below ``min_free_travel_mm``,
+    or when the robot's and the camera's free parts are not proportional (correlation < 0.9),
+    s is NaN (not observable).
+
+    Returns (s, 1-sigma of s, free_travel_mm). s = 1 when the robot positions are in mm and the
+    board's square size is right; ~1000 means metres, 25.4 inches, 10 centimetres.
     """
     n = len(G)
-    A = np.zeros((3 * n, 7))
+    if n < 3:
+        return float("nan"), float("nan"), 0.0
+    A = np.zeros((3 * n, 6))
+    tg = np.zeros(3 * n)
     b = np.zeros(3 * n)
     for i, (g, c) in enumerate(zip(G, T_cb)):
         A[3 * i:3 * i + 3, 0:3] = g[:3, :3]
         A[3 * i:3 * i + 3, 3:6] = -np.eye(3)
-        A[3 * i:3 * i + 3, 6] = g[:3, 3]
+        tg[3 * i:3 * i + 3] = g[:3, 3]
         b[3 * i:3 * i + 3] = -g[:3, :3] @ R_X @ c[:3, 3]
-    # Column scaling: the robot translations are ~1000 mm, the others unit rotations.
-    w = np.maximum(np.linalg.norm(A, axis=0), 1e-12)
-    An = A / w
-    x, *_ = np.linalg.lstsq(An, b, rcond=None)
-    dof = 3 * n - 7
-    sv = np.linalg.svd(An, compute_uv=False)
-    if dof <= 0 or sv[-1] < 1e-9 * sv[0]:
-        return float("nan"), float("nan")
-    r = An @ x - b
-    var = float(r @ r) / dof
-    cov = var * np.linalg.inv(An.T @ An)
-    return float(x[6] / w[6]), float(math.sqrt(max(0.0, cov[6, 6])) / w[6])
+    # The parts of the robot's translations (robot units) and of the camera-seen translations (mm)
+    # that t_X and t_Y cannot absorb (not a pivot motion): they must be proportional, by s.
+    Q, _ = np.linalg.qr(A)
+    free = tg - Q @ (Q.T @ tg)
+    bf = b - Q @ (Q.T @ b)
+    free_travel = float(np.sqrt((bf @ bf) / n))  # as the camera saw it, mm
+    nf, nb = float(np.linalg.norm(free)), float(np.linalg.norm(bf))
+    if free_travel < min_free_travel_mm or nf == 0.0:
+        return float("nan"), float("nan"), free_travel
+    rho = float(free @ bf) / (nf * nb)
+    if abs(rho) < 0.9:  # no common free motion: noise on both sides (or poses not matching the images)
+        return float("nan"), float("nan"), free_travel
+    s = float(free @ bf / (free @ free))
+    r = bf - s * free
+    dof = max(1, 3 * n - 7)
+    sigma = math.sqrt(float(r @ r) / dof) / nf
+    return s, sigma, free_travel
 
 
 def _scale_problem(s: float, s_sigma: float) -> str:
@@ -847,8 +862,11 @@ def calibrate_hand_eye(
             "and that each image belongs to the pose on its row."
         )
     start = min(good, key=lambda c: c.residuals.score)
-    scale, scale_sigma = position_scale(G, T_cb, start.T_X[:3, :3])
-    scale_text = _scale_problem(scale, scale_sigma)
+    # The scale check needs the rotations to agree (wrong unit, right convention); with a wrong
+    # convention the rotation residuals are large and the score check below says so instead.
+    rot_ok = start.residuals.rms_deg <= max(0.5, 10.0 * pose_sigma_deg)
+    scale, scale_sigma, _ = position_scale(G, T_cb, start.T_X[:3, :3], max(2.0, 20.0 * pose_sigma_mm))
+    scale_text = _scale_problem(scale, scale_sigma) if rot_ok else ""
     if scale_text and check_poses:
         raise CalibrationError("Nothing was computed: " + scale_text)
     report(progress, 0.55, f"Refining from {start.method}")

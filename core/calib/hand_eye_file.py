@@ -45,6 +45,9 @@ class HandEyeCalibration:
     T_flange_tcp: np.ndarray | None = None
     travel_dir_tcp: np.ndarray | None = None
     torch_offset: dict | None = None
+    uncertainty: dict | None = None  #: {"position_mm", "rotation_deg", "sigma_mm", "sigma_deg"} (1 sigma), if stored
+    acceptable: bool = True  #: False only for a file written with --force despite its problems
+    problems: list[str] = field(default_factory=list)
     raw: dict = field(default_factory=dict)
 
     @property
@@ -116,6 +119,10 @@ def result_to_dict(
         "camera": {"camera_id": camera.camera_id, "image_size": list(camera.size)},
         "inputs": {k: str(v) for k, v in (inputs or {}).items()},
         "notes": list(result.notes),
+        "uncertainty": None if result.uncertainty is None else result.uncertainty.to_dict(),
+        "position_scale": None if not np.isfinite(result.position_scale) else float(result.position_scale),
+        "acceptable": bool(result.acceptable),
+        "problems": list(result.problems),
     }
     if T_flange_tcp is not None:
         doc["torch"] = {
@@ -171,6 +178,9 @@ def parse_hand_eye(d: dict, source: str = "hand-eye file") -> HandEyeCalibration
         T_flange_tcp=_matrix(torch, "T_flange_tcp", source) if "T_flange_tcp" in torch else None,
         travel_dir_tcp=np.asarray(torch["travel_dir_tcp"], float) if "travel_dir_tcp" in torch else None,
         torch_offset=d.get("torch_offset"),
+        uncertainty=d.get("uncertainty") if isinstance(d.get("uncertainty"), dict) else None,
+        acceptable=bool(d.get("acceptable", True)),
+        problems=[str(x) for x in d.get("problems", []) or []],
         raw=d,
     )
 

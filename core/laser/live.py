@@ -321,17 +321,24 @@ def resample_profile(x_mm: np.ndarray, z_mm: np.ndarray, intensity: np.ndarray, 
     # nearest column of every grid point
     j = np.clip(np.searchsorted(xk, g), 1, len(xk) - 1)
     j = np.where(np.abs(g - xk[j - 1]) <= np.abs(xk[j] - g), j - 1, j)
-    inside = (g >= xk[0]) & (g <= xk[-1])
+    tol = 1e-4     # mm: float32 storage of x
+    inside = (g >= xk[0] - tol) & (g <= xk[-1] + tol)
     m = np.isfinite(zk) & ((fk & FLAG_LOST) == 0)
     z = nan.copy()
     if np.count_nonzero(m) >= 2:
         xm, zm = xk[m], zk[m]
         z = np.interp(g, xm, zm, left=np.nan, right=np.nan)
-        gap = np.interp(g, xm[1:], np.diff(xm)) > max_gap_mm
-        z[gap] = np.nan
+        k = np.clip(np.searchsorted(xm, g), 1, len(xm) - 1)
+        on_point = (np.abs(g - xm[k - 1]) <= tol) | (np.abs(g - xm[k]) <= tol)
+        z[on_point] = np.where(np.abs(g - xm[k - 1]) <= tol, zm[k - 1], zm[k])[on_point]
+        z[((xm[k] - xm[k - 1]) > max_gap_mm) & ~on_point] = np.nan
     z[~m[j] | ~inside] = np.nan
     hi = np.isfinite(ik)
-    inten = np.interp(g, xk[hi], ik[hi], left=np.nan, right=np.nan) if np.count_nonzero(hi) >= 2 else nan.copy()
+    inten = nan.copy()
+    if np.count_nonzero(hi) >= 2:
+        xh = xk[hi]
+        inten = np.interp(np.clip(g, xh[0], xh[-1]), xh, ik[hi])
+        inten[(g < xh[0] - tol) | (g > xh[-1] + tol)] = np.nan
     inten[~inside] = np.nan
     usable = np.isfinite(inten) & ((fk[j] & FLAG_SATURATED) == 0) & np.isfinite(ik[j])
     lost = inside & ~np.isfinite(z)
@@ -406,7 +413,8 @@ def _placed(assembler: ScanAssembler, ps: np.ndarray, row: ProfileRow) -> np.nda
 
 
 def assemble_scan(rows: list[ProfileRow], assembler: ScanAssembler, dx_mm: float = 0.05, dy_mm: float | None = None,
-                  method: str = "model", geometry: Any = None, progress: Any = None) -> AssembledScan:
+                  method: str = "model", geometry: Any = None, grid_x_mm: np.ndarray | None = None,
+                  progress: Any = None) -> AssembledScan:
     """Measured profiles -> repaired rows -> points and height map (all from core.laser / core.surface).
 
     Lost columns (``FLAG_LOST``) are repaired row by row on a regular x grid of ``dx_mm`` with
@@ -415,7 +423,8 @@ def assemble_scan(rows: list[ProfileRow], assembler: ScanAssembler, dx_mm: float
     resampled); repaired grid points are added with ``repaired`` True. The height map bins all
     points at ``dx_mm`` x ``dy_mm`` (default: the median profile pitch, at least ``dx_mm``) with
     ``core.laser.scan.heightmap_from_points``; ``repaired_mask`` marks cells that only repaired
-    points fill.
+    points fill. ``grid_x_mm``: the repair's x grid (default: ``dx_mm`` steps over the 0.5..99.5 %
+    range of the rows' x).
     """
     from core.errors import InputError
     from core.laser.repair import REPAIRED, RepairGeometry, repair_scan
@@ -437,8 +446,11 @@ def assemble_scan(rows: list[ProfileRow], assembler: ScanAssembler, dx_mm: float
     rep_pts, rep_int = [np.zeros((0, 3))], [np.zeros(0)]
     n_lost = n_rep = 0
     if method in ("model", "mmo"):
-        lo, hi = np.percentile(xs, [0.5, 99.5])
-        grid = np.arange(lo, hi + 0.5 * dx_mm, dx_mm)
+        if grid_x_mm is None:
+            lo, hi = np.percentile(xs, [0.5, 99.5])
+            grid = np.arange(lo, hi + 0.5 * dx_mm, dx_mm)
+        else:
+            grid = np.asarray(grid_x_mm, np.float64)
         Z = np.full((P, grid.size), np.nan)
         I = np.full((P, grid.size), np.nan)
         U = np.zeros((P, grid.size), bool)

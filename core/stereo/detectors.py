@@ -91,6 +91,14 @@ def _cv_detector(kind: str, *params) -> cv2.Feature2D:
     return cache[key]
 
 
+def make_cv_detectors(cfg: "DetectorConfig") -> dict:
+    """OpenCV detector objects for ``cfg`` ({"kaze": ..., "brisk": ...}); build them once and pass
+    them to ``detect`` (one set per concurrently processed image: they are not shared)."""
+    return {"kaze": cv2.xfeatures2d.KAZE_create(threshold=float(cfg.kaze_threshold), nOctaves=int(cfg.kaze_octaves),
+                                                nOctaveLayers=int(cfg.kaze_sublevels)),
+            "brisk": cv2.xfeatures2d.BRISK_create(thresh=int(cfg.brisk_threshold), octaves=int(cfg.brisk_octaves))}
+
+
 def _cv_points(kps: list, det_id: int, x0: int, y0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not kps:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
@@ -108,13 +116,14 @@ def _strongest(uv: np.ndarray, s: np.ndarray, r: np.ndarray, n: int | None):
 
 
 def detect(grey: np.ndarray, mask: np.ndarray | None = None, roi: tuple[int, int, int, int] | None = None,
-           config: DetectorConfig | None = None) -> Keypoints:
+           config: DetectorConfig | None = None, detectors: dict | None = None) -> Keypoints:
     """Detect and pool SURF + KAZE + BRISK keypoints of a grey uint8 image.
 
     Args:
         grey: HxW uint8 (pre-processed).
         mask: HxW uint8, non-zero where keypoints are allowed.
         roi: (x, y, w, h) crop in which to run the detectors (default: whole image).
+        detectors: OpenCV objects from ``make_cv_detectors`` (default: a per-thread cache).
     """
     import time
 
@@ -133,14 +142,15 @@ def detect(grey: np.ndarray, mask: np.ndarray | None = None, roi: tuple[int, int
         secs["surf"] = time.perf_counter() - t
     if cfg.kaze and min(crop.shape) > 40:
         t = time.perf_counter()
-        det = _cv_detector("kaze", float(cfg.kaze_threshold), int(cfg.kaze_octaves), int(cfg.kaze_sublevels))
+        det = (detectors or {}).get("kaze") or _cv_detector("kaze", float(cfg.kaze_threshold), int(cfg.kaze_octaves),
+                                                             int(cfg.kaze_sublevels))
         uv, s, r = _cv_points(list(det.detect(crop, mcrop)), KAZE, x0, y0)
         uv, s, r = _strongest(uv, s, r, cfg.max_per_detector)
         parts.append((uv, s, np.full(len(uv), KAZE), r))
         secs["kaze"] = time.perf_counter() - t
     if cfg.brisk and min(crop.shape) > 40:
         t = time.perf_counter()
-        det = _cv_detector("brisk", int(cfg.brisk_threshold), int(cfg.brisk_octaves))
+        det = (detectors or {}).get("brisk") or _cv_detector("brisk", int(cfg.brisk_threshold), int(cfg.brisk_octaves))
         uv, s, r = _cv_points(list(det.detect(crop, mcrop)), BRISK, x0, y0)
         uv, s, r = _strongest(uv, s, r, cfg.max_per_detector)
         parts.append((uv, s, np.full(len(uv), BRISK), r))

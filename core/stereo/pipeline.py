@@ -40,7 +40,7 @@ import numpy as np
 from core.errors import CompatibilityError, InputError
 from core.progress import Progress, report
 from core.stereo.descriptor import colour6, surf64
-from core.stereo.detectors import DetectorConfig, Keypoints, detect
+from core.stereo.detectors import DetectorConfig, Keypoints, detect, make_cv_detectors
 from core.stereo.guided import GuidedConfig, guided_pairs
 from core.stereo.matching import Matches, match_ratio
 from core.stereo.preprocess import Preprocessed, preprocess, to_bgr8
@@ -153,11 +153,11 @@ class _Side:
     grey_raw: np.ndarray
 
 
-def _process_image(img: np.ndarray, cfg: PoolConfig, what: str) -> _Side:
+def _process_image(img: np.ndarray, cfg: PoolConfig, what: str, detectors: dict | None = None) -> _Side:
     t0 = time.perf_counter()
     pre = preprocess(img, glare_dilate_px=cfg.glare_dilate_px, what=what)
     t1 = time.perf_counter()
-    kp = detect(pre.grey, pre.feature_mask, pre.roi, cfg.detectors)
+    kp = detect(pre.grey, pre.feature_mask, pre.roi, cfg.detectors, detectors)
     t2 = time.perf_counter()
     desc, ok = describe(pre, kp, cfg)
     kp = kp.select(np.flatnonzero(ok))
@@ -195,7 +195,8 @@ def _apply_H(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 class PoolReconstructor:
-    """Reconstruct pool surfaces for one calibration (caches the pre-warp homography).
+    """Reconstruct pool surfaces for one calibration (caches the pre-warp homography, the
+    detectors and two worker threads; one pair at a time per reconstructor).
 
         rec = PoolReconstructor(triangulator_for(PresetStereoCalibration.load(path)))
         result = rec.reconstruct(left_bgr, right_bgr)
@@ -211,7 +212,13 @@ class PoolReconstructor:
             self.sens_px_per_mm, self.epi_dir = parallax_px_per_mm(triangulator, self.H, self.cfg.z_ref_mm)
         else:
             self.sens_px_per_mm, self.epi_dir = float("nan"), np.array([1.0, 0.0])
+        # one-time set-up (not part of a pair's time): OpenCV detectors, one set per image side
+        # (the two sides run concurrently), and the two worker threads
+        self._det = {side: make_cv_detectors(self.cfg.detectors) for side in ("left", "right")}
         self._pool = ThreadPoolExecutor(max_workers=2) if self.cfg.threads else None
+        if self._pool is not None:
+            for f in [self._pool.submit(time.sleep, 0.01) for _ in range(2)]:
+                f.result()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -240,8 +247,8 @@ class PoolReconstructor:
         "features_right"} (pixels as in ``PoolResult``). For benchmarks of the RANSAC stage."""
         left8, right8 = to_bgr8(left, "left image"), to_bgr8(right, "right image")
         right_w = _warp_right(right8, self.H) if self.cfg.prewarp else right8
-        L = _process_image(left8, self.cfg, "left image")
-        R = _process_image(right_w, self.cfg, "right image")
+        L = _process_image(left8, self.cfg, "left image", self._det["left"])
+        R = _process_image(right_w, self.cfg, "right image", self._det["right"])
         m = match_ratio(L.desc, R.desc, self.cfg.ratio if ratio is None else ratio)
         uv_rw = R.kp.uv_px[m.right]
         return {"uv_left": L.kp.uv_px[m.left], "uv_right": _apply_H(self.H, uv_rw) if self.cfg.prewarp else uv_rw,
@@ -275,12 +282,12 @@ class PoolReconstructor:
         right_w = _warp_right(right8, self.H) if cfg.prewarp else right8
         st["warp"] = time.perf_counter() - t
         if self._pool is not None:
-            fl = self._pool.submit(_process_image, left8, cfg, names[0])
-            fr = self._pool.submit(_process_image, right_w, cfg, names[1])
+            fl = self._pool.submit(_process_image, left8, cfg, names[0], self._det["left"])
+            fr = self._pool.submit(_process_image, right_w, cfg, names[1], self._det["right"])
             L, R = fl.result(), fr.result()
         else:
-            L = _process_image(left8, cfg, names[0])
-            R = _process_image(right_w, cfg, names[1])
+            L = _process_image(left8, cfg, names[0], self._det["left"])
+            R = _process_image(right_w, cfg, names[1], self._det["right"])
         # per-image stages ran concurrently: report their wall share (max of the two sides)
         st["preprocess"] = max(L.t_pre, R.t_pre)
         st["detect"] = max(L.t_det, R.t_det)

@@ -175,7 +175,7 @@ def test_nan_or_non_orthonormal_method_never_reaches_the_result(monkeypatch):
     by = {c.method: c for c in res.candidates}
     assert not by["park"].ok and "NaN" in by["park"].note
     assert not by["horaud"].ok and "not a rotation" in by["horaud"].note
-    assert not by["tsai"].ok and "OpenCV failed" in by["tsai"].note
+    assert not by["tsai"].ok and "failed on this pose set (simulated OpenCV failure)" in by["tsai"].note
     assert all(by[m].T_X is None for m in ("park", "horaud", "tsai"))
     assert np.all(np.isfinite(res.T_X)) and he.is_rotation(res.T_X[:3, :3])
     assert any("park" in n for n in res.notes)
