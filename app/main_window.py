@@ -280,6 +280,15 @@ class MainWindow(QMainWindow):
                 s.save()
             except OSError as exc:
                 log.warning("could not save settings: %s", exc)
+        # pages that run threads of their own (seam tracking: pipeline, link, controller) expose
+        # shutdown(); stop them before the source so no offset is sent from a closing window
+        for page in self.findChildren(QWidget):
+            stop = getattr(page, "shutdown", None)
+            if page is not self and callable(stop):
+                try:
+                    stop()
+                except Exception:  # noqa: BLE001 - a failing page must not keep the others running
+                    log.exception("shutdown of %s failed", type(page).__name__)
         ok = self.runner.shutdown(timeout_ms)
         ok &= stop_all_tasks(timeout_ms)
         for view in self.findChildren(Scene3D):

@@ -163,6 +163,7 @@ class ScanView(QWidget):
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(self.report)          # never squeezed below its text: scrolls instead
         self.report_scroll = scroll
+        scroll.verticalScrollBar().rangeChanged.connect(lambda *_: QTimer.singleShot(0, self._grow_report_if_scrolling))
         rl.addWidget(scroll, 1)
         right.addWidget(rep_col)
         self.plot = SegmentPlot()

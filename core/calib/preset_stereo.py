@@ -618,9 +618,13 @@ def validate_leave_one_plane_out(cal: PresetStereoCalibration, planes: Sequence[
 # ====================================================================== from images
 @dataclass
 class PlaneReport:
-    """What happened to one stage plane: "used", "partial" (used) or "refused", and why."""
+    """What happened to one stage plane: "used", "partial" (used) or "refused", and why.
 
-    plane: int
+    ``index`` is the 0-based position of the plane in the input (file order); people read
+    ``number`` (1-based, "plane N of M") in the messages. ``messages`` agree with ``status``.
+    """
+
+    index: int
     y_mm: float
     status: str
     left: dict
@@ -628,10 +632,31 @@ class PlaneReport:
     messages: list
     source_left: str | None = None
     source_right: str | None = None
+    n_planes: int = 0
+
+    @property
+    def number(self) -> int:
+        """1-based plane number, as the messages and the wizard's list show it."""
+        return self.index + 1
+
+    @property
+    def plane(self) -> int:
+        """Deprecated alias of ``index`` (0-based)."""
+        return self.index
+
+    def label(self) -> str:
+        """"plane N of M (y = +Y.YY mm)" for people."""
+        return plane_label(self.index, self.n_planes, self.y_mm)
 
     def to_dict(self) -> dict:
-        return {"plane": self.plane, "y_mm": self.y_mm, "status": self.status, "messages": list(self.messages),
+        return {"index": self.index, "y_mm": self.y_mm, "status": self.status, "messages": list(self.messages),
                 "left": self.left, "right": self.right, "source_left": self.source_left, "source_right": self.source_right}
+
+
+def plane_label(index: int, n_planes: int, y_mm: float) -> str:
+    """The one way planes are named for people: 1-based "plane N of M (y = +Y.YY mm)" (``index`` 0-based)."""
+    of = f" of {n_planes}" if n_planes else ""
+    return f"plane {index + 1}{of} (y = {y_mm:+.2f} mm)"
 
 
 @dataclass
@@ -646,14 +671,25 @@ class PresetCalibrationResult:
 
     @property
     def refused(self) -> list[int]:
-        return [r.plane for r in self.planes if r.status == "refused"]
+        """0-based input indices of the refused planes."""
+        return [r.index for r in self.planes if r.status == "refused"]
+
+    @property
+    def used(self) -> list[int]:
+        """0-based input indices of the planes in the lookup (used or partial)."""
+        return [r.index for r in self.planes if r.status != "refused"]
 
     def summary(self) -> dict:
+        """JSON summary; planes are identified by their 0-based input ``index`` (+ y and files)."""
+        def brief(r: PlaneReport) -> dict:
+            return {"index": r.index, "y_mm": r.y_mm, "left": r.source_left, "right": r.source_right,
+                    "why": list(r.messages)}
+
         return {
             "planes_total": len(self.planes),
             "planes_used": sum(r.status != "refused" for r in self.planes),
-            "planes_partial": [r.plane for r in self.planes if r.status == "partial"],
-            "planes_refused": [{"plane": r.plane, "y_mm": r.y_mm, "why": r.messages} for r in self.planes if r.status == "refused"],
+            "planes_partial": [brief(r) for r in self.planes if r.status == "partial"],
+            "planes_refused": [brief(r) for r in self.planes if r.status == "refused"],
             "validation": self.validation,
         }
 
