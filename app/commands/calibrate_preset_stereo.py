@@ -125,25 +125,42 @@ def run(args) -> int:
     cal.save(args.out)
     summary = {"calibration": str(args.out), **res.summary()}
     if args.classical_out:
-        used = [r.plane for r in res.planes if r.status != "refused"]
+        used = res.used
         cl = calibrate_classical_stereo([ys[i] for i in used], [res.detections_left[i].plane_dots() for i in used],
                                         [res.detections_right[i].plane_dots() for i in used], target.pitch_mm,
                                         cal.image_size)
         cl.save(args.classical_out)
         summary["classical"] = {"file": str(args.classical_out), "rms_px": cl.rms_px}
-    for r in res.planes:
-        if r.status == "refused" or r.messages:
-            for m in r.messages:
-                print(f"warning: {m}", file=sys.stderr)
+    for line in plane_warnings(res.planes):
+        print(line, file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         v = res.validation
-        print(f"wrote {args.out}: {summary['planes_used']} of {summary['planes_total']} planes used "
+        n = len(res.planes)
+        print(f"wrote {args.out}: {summary['planes_used']} of {n} planes used "
               f"(y {cal.planes_y_mm[0]:+.2f} .. {cal.planes_y_mm[-1]:+.2f} mm)"
-              + (f", partial: {summary['planes_partial']}" if summary["planes_partial"] else "")
-              + (f", refused: {[p['plane'] for p in summary['planes_refused']]}" if summary["planes_refused"] else ""))
+              + (f"; partial: {_numbers(res, 'partial')}" if summary["planes_partial"] else "")
+              + (f"; refused: {_numbers(res, 'refused')}" if summary["planes_refused"] else ""))
         if v.get("n_points"):
             print(f"validation (leave-one-plane-out, {v['n_reconstructed']} dots): mean {v['mean_abs_error_mm']:.4f} mm, "
                   f"max {v['max_abs_error_mm']:.4f} mm, max relative length error {v['max_relative_error_pct']:.3f} %")
     return 0
+
+
+def _numbers(res, status: str) -> str:
+    """"plane 16 (y = -2.50 mm), ..." for the planes of one status (1-based numbers, as in the messages)."""
+    return ", ".join(f"plane {r.number} (y = {r.y_mm:+.2f} mm)" for r in res.planes if r.status == status)
+
+
+def plane_warnings(planes) -> list[str]:
+    """stderr lines: per refused or partial plane, the decision first, then its messages."""
+    out = []
+    for r in planes:
+        if r.status == "refused":
+            out.append(f"warning: {r.label()} REFUSED, left out of the calibration; re-take it:")
+        elif r.messages:
+            out.append(f"warning: {r.label()} " + ("PARTIAL, used where its dots were found:" if r.status == "partial"
+                                                   else "used:"))
+        out.extend(f"  {m}" for m in r.messages)
+    return out

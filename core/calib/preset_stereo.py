@@ -600,7 +600,7 @@ def validate_leave_one_plane_out(cal: PresetStereoCalibration, planes: Sequence[
     planes = list(range(1, P - 1)) if planes is None else list(planes)
     est, true = [], []
     for k, p in enumerate(planes):
-        report(progress, k / max(len(planes), 1), f"validating plane {p + 1}/{P}")
+        report(progress, k / max(len(planes), 1), f"validating: {plane_label(p, P, float(cal.planes_y_mm[p]))} held out")
         ul, ur, w = cal.common_dots(p)
         if len(w) == 0:
             continue
@@ -611,7 +611,8 @@ def validate_leave_one_plane_out(cal: PresetStereoCalibration, planes: Sequence[
         return {"method": "leave-one-plane-out", "n_points": 0}
     s = error_summary(np.concatenate(est), np.concatenate(true))
     s["method"] = "leave-one-plane-out"
-    s["planes"] = [int(p) for p in planes]
+    s["held_out"] = [int(p) for p in planes]          # 0-based indices into cal.planes_y_mm
+    s["held_out_y_mm"] = [float(cal.planes_y_mm[p]) for p in planes]
     return s
 
 
@@ -745,29 +746,32 @@ def calibrate_preset_stereo(
         raise InputError(f"{nl} image pairs but {ny} stage positions; give one stage position per pair.")
     if nl < 2:
         raise CalibrationError(f"Only {nl} plane(s) given; the preset stereo calibration needs at least 2 (41 recommended).")
-    src_l = list(sources_left) if sources_left else [f"left image {i + 1}" for i in range(nl)]
-    src_r = list(sources_right) if sources_right else [f"right image {i + 1}" for i in range(nl)]
+    src_l = list(sources_left) if sources_left else ["left image"] * nl
+    src_r = list(sources_right) if sources_right else ["right image"] * nl
     size = None
     for imgs, srcs in ((left_images, src_l), (right_images, src_r)):
-        for img, s in zip(imgs, srcs):
+        for i, (img, s) in enumerate(zip(imgs, srcs)):
             h, w = np.asarray(img).shape[:2]
             if size is None:
                 size = (w, h)
             elif (w, h) != size:
-                raise InputError(f"{s} is {w}x{h} px but the first image is {size[0]}x{size[1]} px; all images "
-                                 "must come from the same cameras at the same resolution.")
+                raise InputError(f"{plane_label(i, nl, float(planes_y_mm[i]))}, {s} is {w}x{h} px but the first "
+                                 f"image is {size[0]}x{size[1]} px; all images must come from the same cameras at "
+                                 "the same resolution.")
     ys = [float(y) for y in planes_y_mm]
     det_l, det_r, reports = [], [], []
     for i in range(nl):
-        report(progress, 0.8 * i / nl, f"plane {i + 1}/{nl} (y = {ys[i]:+.2f} mm): detecting dots")
-        dl = detect_plane(left_images[i], target, params, what=f"plane {i + 1} (y = {ys[i]:+.2f} mm), {src_l[i]}")
-        dr = detect_plane(right_images[i], target, params, what=f"plane {i + 1} (y = {ys[i]:+.2f} mm), {src_r[i]}")
+        name = plane_label(i, nl, ys[i])
+        report(progress, 0.8 * i / nl, f"{name}: detecting dots")
+        dl = detect_plane(left_images[i], target, params, what=f"{name}, {src_l[i]}")
+        dr = detect_plane(right_images[i], target, params, what=f"{name}, {src_r[i]}")
         det_l.append(dl)
         det_r.append(dr)
         status = "refused" if not (dl.usable and dr.usable) else ("partial" if "partial" in dl.flags + dr.flags else "used")
-        reports.append(PlaneReport(i, ys[i], status, dl.summary(), dr.summary(), dl.messages + dr.messages, src_l[i], src_r[i]))
+        reports.append(PlaneReport(i, ys[i], status, dl.summary(), dr.summary(), dl.messages + dr.messages,
+                                   src_l[i], src_r[i], nl))
     report(progress, 0.82, "checking the plane sequence")
-    for side, dets in (("left", det_l), ("right", det_r)):
+    for side, dets, srcs in (("left", det_l, src_l), ("right", det_r, src_r)):
         usable = [i for i in range(nl) if reports[i].status != "refused"]
         if len(usable) < 3:
             break
@@ -777,10 +781,13 @@ def calibrate_preset_stereo(
             i = usable[k]
             reports[i].status = "refused"
             reports[i].messages.append(
-                f"plane {i + 1} (y = {ys[i]:+.2f} mm), {side}: its dots are {err:.1f} px off the neighbouring planes "
+                f"{reports[i].label()}, {srcs[i]}: its dots are {err:.1f} px off the neighbouring planes "
                 "(indexed off by whole cells: a wrong origin, or the wrong stage position); re-take this plane.")
-    refused = [r.plane for r in reports if r.status == "refused"]
-    used = [r.plane for r in reports if r.status != "refused"]
+    for r in reports:
+        if r.status == "refused":
+            _explain_refusal(r, det_l[r.index], det_r[r.index])
+    refused = [r.index for r in reports if r.status == "refused"]
+    used = [r.index for r in reports if r.status != "refused"]
     why = "; ".join(m for r in reports if r.status == "refused" for m in r.messages[:1])
     if strict and refused:
         raise CalibrationError(f"{len(refused)} plane(s) refused (strict mode): {why}")
@@ -798,7 +805,7 @@ def calibrate_preset_stereo(
         "target": target.to_dict(),
         "plane_rules": PLANE_RULES,
         "planes": [r.to_dict() for r in reports],
-        "refused_planes": refused,
+        "refused_planes": [{"index": i, "y_mm": ys[i]} for i in refused],
         "method": {"eq1": "least-squares affine map of the 4 nearest dots (homogeneous 3x4 system, pseudo-inverse)",
                    "search": "minimum D_p1 + D_p2 over adjacent usable planes",
                    "interpolation": "vector (zero crossing of P' - P'' between the bracketing planes)"},
@@ -811,6 +818,32 @@ def calibrate_preset_stereo(
     if validate:
         sub = Progress(lambda f, t: report(progress, 0.88 + 0.12 * f, t)) if progress is not None else None
         validation = validate_leave_one_plane_out(cal, progress=sub)
+        if "held_out" in validation:  # calibration plane -> 0-based input index
+            validation["held_out_index"] = [used[p] for p in validation.pop("held_out")]
         cal.meta["validation"] = validation
     report(progress, 1.0, "done")
     return PresetCalibrationResult(cal, reports, validation, det_l, det_r)
+
+
+def _explain_refusal(r: PlaneReport, det_left: Any, det_right: Any) -> None:
+    """Make a refused plane's messages agree with the decision.
+
+    The detection of one image may call it "partial ... (used where dots were found)" while
+    the other image (or the plane-sequence check) refused the whole plane; such a message is
+    rewritten to say that its dots are not used, and why (in ``messages`` and in the
+    per-image summaries ``left`` / ``right``).
+    """
+    causes = [f"the problem with the {side} image" for side, d in (("left", det_left), ("right", det_right))
+              if not d.usable]
+    if any("off the neighbouring planes" in m for m in r.messages):
+        causes.append("the plane-sequence check")
+    because = " and ".join(causes) or "another check"
+
+    def fix(m: str) -> str:
+        return m.replace(" (used where dots were found).",
+                         f"; not used: the whole plane is refused because of {because}.")
+
+    r.messages[:] = [fix(m) for m in r.messages]
+    for side in (r.left, r.right):
+        if isinstance(side.get("messages"), list):
+            side["messages"] = [fix(m) for m in side["messages"]]

@@ -697,7 +697,12 @@ def open_scan_session(folder: str | os.PathLike, strict: bool = False, load_poin
                         else f"{MANIFEST} is missing (the scan was not saved completely).")
         manifest = {}
     files = manifest.get("files") or {}
-    expected = (lambda key, name: files.get(key) == name) if manifest else (lambda key, name: (folder / name).exists())
+    if manifest and "files" in manifest:
+        def expected(key: str, name: str) -> bool:
+            return files.get(key) == name
+    else:  # no manifest, or one without its list of files: take what is on disk
+        def expected(key: str, name: str) -> bool:
+            return (folder / name).exists()
     s = ScanSession(folder=folder.resolve(), manifest=manifest)
     hm_info = manifest.get("heightmap") or {}
     counts = manifest.get("counts") or {}

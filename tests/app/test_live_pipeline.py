@@ -198,9 +198,9 @@ def test_reader_thread_measures_and_live_mode_says_measured(qtbot, env):
         assert "simulator truth" not in live.scan.kind
         live.truth_box.setChecked(True)
         live.update_scene()
-        assert "truth" in live.scene.names() and "simulator truth" in live.caption_text()
+        assert "truth" in live.scene.names() and "simulator truth" in live._caption
         actor = live.scene.plotter.renderer.actors["truth"]
-        assert np.allclose(actor.prop.color, tuple(int(TRUTH_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)), atol=0.01)
+        assert np.allclose(actor.prop.color.float_rgb, tuple(int(TRUTH_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)), atol=0.01)
         live.truth_box.setChecked(False)
         live.update_scene()
         assert "truth" not in live.scene.names()
@@ -266,7 +266,7 @@ def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, env, cell
         page._update_scene()
         assert "repaired" in page.scene.names()
         actor = page.scene.plotter.renderer.actors["repaired"]
-        assert np.allclose(actor.prop.color, tuple(int(REPAIRED_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)),
+        assert np.allclose(actor.prop.color.float_rgb, tuple(int(REPAIRED_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)),
                            atol=0.01)
         assert "lost points repaired" in page.live_summary() and "simulator nominal" in page.live_summary()
     finally:

@@ -150,6 +150,13 @@ def test_missing_and_damaged_parts_are_named_with_what_can_still_be_shown(tmp_pa
     s = open_scan_session(folder)                                          # spacing recovered from the manifest
     assert s.heightmap is not None and s.heightmap.dx_mm == 0.005 and "spacing was taken from manifest.json" in s.problem_text()
 
+    folder = _full_session(tmp_path / "g", sine_report)
+    m = json.loads((folder / "manifest.json").read_text())
+    del m["files"]                                                         # a hand-edited manifest
+    (folder / "manifest.json").write_text(json.dumps(m))
+    s = open_scan_session(folder)
+    assert s.complete and s.points is not None and s.report is not None
+
     folder = _full_session(tmp_path / "f", sine_report)
     (folder / "manifest.json").unlink()
     s = open_scan_session(folder)

@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor, QFont
-from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox,
-                               QHBoxLayout, QHeaderView, QLabel, QLineEdit, QProgressBar, QPushButton, QSplitter,
-                               QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QFrame,
+                               QGroupBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QMessageBox, QProgressBar,
+                               QPushButton, QScrollArea, QSizePolicy, QSplitter, QTableWidget, QTableWidgetItem,
+                               QTabWidget, QVBoxLayout, QWidget)
 
 from app.registry import CalibrationStep
 from app.workers import run_task
@@ -34,8 +35,13 @@ from core.calib.robot_poses import FORMAT_COLUMNS, POSE_FORMATS, format_pose, po
 from widgets.image_view import ImageView, Points, Polyline, Text
 from widgets.pose_diversity_meter import PoseDiversityMeter
 
-IMAGE_SOURCES = ("Simulated robot cell", "Live source")
-POSE_SOURCES = ("Simulated controller", "Robot controller (serial)", "Typed in", "Frame metadata")
+IMAGE_SOURCES = ("Simulated cell", "Live source")
+POSE_SOURCES = ("Sim. controller", "Controller (serial)", "Typed in", "Frame metadata")
+#: Long names of the sources, for tooltips and messages.
+POSE_SOURCE_TEXT = ("the simulated robot controller (POSE? over the pose protocol)",
+                    "the robot controller over the serial pose protocol (POSE?)", "the pose typed in below",
+                    "the robot pose in the live frame's metadata")
+LEFT_W, RIGHT_W = 330, 350  #: side panel widths (px); the centre (image / 3-D / laser) gets the rest
 TRAVEL_DIRS = {"tool +X": (1.0, 0.0, 0.0), "tool -X": (-1.0, 0.0, 0.0), "tool +Y": (0.0, 1.0, 0.0), "tool -Y": (0.0, -1.0, 0.0)}
 DEFAULT_TARGET = "chessboard_9x6_7mm"
 
@@ -109,6 +115,7 @@ class HandEyePage(QWidget):
         self._preview_pending: int | None = None
         self._scene3d = None
         self.saved_path: Path | None = None
+        self.imported_from: str | None = None  #: pose file of an imported session (the table then lists its rows)
         self._build()
         self._load_target()
         sim = str(getattr(context, "source_spec", "sim")).startswith("sim")
@@ -116,6 +123,8 @@ class HandEyePage(QWidget):
         self._on_image_source()
         if hasattr(context, "frame_arrived"):
             context.frame_arrived.connect(self._on_frame)
+        if hasattr(context, "calibration_changed"):
+            context.calibration_changed.connect(self._on_calibration_changed)
         self._refresh()
         self.request_table.selectRow(0)
 
@@ -152,6 +161,9 @@ class HandEyePage(QWidget):
         form.addRow("Images", self.image_source)
         self.pose_source = QComboBox()
         self.pose_source.addItems(POSE_SOURCES)
+        for i, t in enumerate(POSE_SOURCE_TEXT):
+            self.pose_source.setItemData(i, "Flange pose from " + t, Qt.ItemDataRole.ToolTipRole)
+        self.pose_source.setToolTip("Where the flange pose of each capture comes from")
         self.pose_source.currentIndexChanged.connect(self._on_pose_source)
         form.addRow("Flange pose", self.pose_source)
         self.port_edit = QLineEdit(str(self._setting("serial_port", "")) or "/dev/ttyUSB0")
@@ -168,6 +180,15 @@ class HandEyePage(QWidget):
         self.typed_edit = QLineEdit()
         self.typed_edit.setObjectName("typedPose")
         form.addRow("Typed pose", self.typed_edit)
+        self._typed_fmt = "kuka-abc"  # the format the typed / TCP text is written in (converted on change)
+        for combo in (self.setup_combo, self.format_combo, self.target_combo, self.image_source, self.pose_source):
+            combo.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+            combo.setMinimumContentsLength(12)
+            combo.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Fixed)
+        self.camera_info = QLabel()
+        self.camera_info.setObjectName("pageSubtitle")
+        self.camera_info.setWordWrap(True)
+        form.addRow(self.camera_info)
         ll.addWidget(settings)
 
         reqbox = QGroupBox("Requested poses")
@@ -194,14 +215,19 @@ class HandEyePage(QWidget):
         self.capture_button.setToolTip("Take the board image and the flange pose of the selected request")
         self.capture_button.clicked.connect(self.capture)
         self.remove_button = QPushButton("Remove")
+        self.remove_button.setToolTip("Remove the capture of the selected row (to retake it)")
         self.remove_button.clicked.connect(self.remove_selected)
-        self.import_button = QPushButton("Import CSV…")
+        self.clear_button = QPushButton("Clear")
+        self.clear_button.setToolTip("Remove every capture (or imported pose) and start again from the requested poses")
+        self.clear_button.clicked.connect(self.clear_captures)
+        self.import_button = QPushButton("Import…")
         self.import_button.setToolTip("Read a pose file (image,x,y,z,a,b,c[,d], in the pose format above) and the images it "
                                       "names, which must be in the same folder")
         self.import_button.clicked.connect(self._import_dialog)
         rl.addWidget(self.capture_button)
         brow = QHBoxLayout()
         brow.addWidget(self.remove_button, 1)
+        brow.addWidget(self.clear_button, 1)
         brow.addWidget(self.import_button, 1)
         rl.addLayout(brow)
         ll.addWidget(reqbox, 1)
@@ -217,7 +243,9 @@ class HandEyePage(QWidget):
         self.view3d_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.view3d_holder.layout().addWidget(self.view3d_label)
         self.tabs.addTab(self.view3d_holder, "3-D view")
-        self.tabs.addTab(self._build_torch_tab(), "Laser behind torch")
+        self.tabs.addTab(self._build_torch_tab(), "Laser line")
+        self.tabs.setTabToolTip(2, "Where the laser line lies behind the torch tip")
+        self.tabs.setMinimumWidth(460)
         self.tabs.currentChanged.connect(self._on_tab)
         split.addWidget(self.tabs)
 
@@ -258,28 +286,57 @@ class HandEyePage(QWidget):
         self.results_table.setFont(tf)
         self.results_table.setToolTip("Residuals with the poses as reported: reprojection (px), board corners placed "
                                       "through each view (mm), board rotation (deg); score ~1 = explained by the noise.")
+        # Always room for the header and the six methods, whatever the text below says.
+        rowh = self.results_table.fontMetrics().height() + 10
+        self.results_table.verticalHeader().setDefaultSectionSize(rowh)
+        self.results_table.setMinimumHeight(7 * rowh + 8)
         rr.addWidget(self.results_table, 1)
         self.result_label = QLabel()
         self.result_label.setWordWrap(True)
         self.result_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
-        rr.addWidget(self.result_label)
+        self.result_label.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop)
+        self.result_scroll = QScrollArea()
+        self.result_scroll.setWidget(self.result_label)
+        self.result_scroll.setWidgetResizable(True)
+        self.result_scroll.setFrameShape(QFrame.Shape.NoFrame)
+        self.result_scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.result_scroll.setMaximumHeight(9 * self.result_label.fontMetrics().height())
+        self.result_scroll.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
+        rr.addWidget(self.result_scroll)
+        srow2 = QHBoxLayout()
         self.save_button = QPushButton("Save calibration")
         self.save_button.setObjectName("primaryButton")
         self.save_button.clicked.connect(lambda: self.save())
-        rr.addWidget(self.save_button)
+        self.save_anyway_button = QPushButton("Save anyway…")
+        self.save_anyway_button.setToolTip("Save a result marked not trustworthy (asks for confirmation)")
+        self.save_anyway_button.clicked.connect(self._save_anyway)
+        self.save_anyway_button.hide()
+        srow2.addWidget(self.save_button, 2)
+        srow2.addWidget(self.save_anyway_button, 1)
+        rr.addLayout(srow2)
         self.status_label = QLabel()
         self.status_label.setWordWrap(True)
         self.status_label.setObjectName("statusLine")
-        rr.addWidget(self.status_label)
+        self.status_label.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop)
+        self.status_scroll = QScrollArea()
+        self.status_scroll.setWidget(self.status_label)
+        self.status_scroll.setWidgetResizable(True)
+        self.status_scroll.setFrameShape(QFrame.Shape.NoFrame)
+        self.status_scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.status_scroll.setMaximumHeight(6 * self.status_label.fontMetrics().height())
+        self.status_scroll.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
+        rr.addWidget(self.status_scroll)
         split.addWidget(right)
-        left.setMinimumWidth(300)
-        left.setMaximumWidth(400)
-        right.setMinimumWidth(340)
-        right.setMaximumWidth(440)
+        # Fixed-width side panels: the centre takes every extra pixel and never gets squeezed when
+        # the 3-D view (whose size hint is large) appears.
+        left.setFixedWidth(LEFT_W)
+        right.setFixedWidth(RIGHT_W)
+        split.setChildrenCollapsible(False)
         split.setStretchFactor(0, 0)
         split.setStretchFactor(1, 1)
         split.setStretchFactor(2, 0)
-        split.setSizes([360, 860, 400])
+        split.setSizes([LEFT_W, 900, RIGHT_W])
+        self.splitter = split
         self._fill_requests()
         self._on_pose_source()
         self._on_format(self.format_combo.currentText())
@@ -288,9 +345,9 @@ class HandEyePage(QWidget):
         w = QWidget()
         lay = QVBoxLayout(w)
         lay.setContentsMargins(0, 0, 0, 0)
-        intro = QLabel("With the torch tip touching a flat plate (torch square to it), capture the laser line. "
-                       "Paper 000 (IV.B): 20 mm behind the torch the roughness lags; at the pool the arc and the "
-                       "liquid metal spoil the line; the best place is where the weld turns from semi-solid to solid.")
+        intro = QLabel("Put the torch tip on a flat plate (torch square to it) and capture the laser line. "
+                       "Too far behind the torch (20 mm or more) the measurement lags the weld; too close, the arc "
+                       "light and the molten pool spoil the line. Aim for where the weld has just turned solid.")
         intro.setWordWrap(True)
         intro.setObjectName("pageSubtitle")
         lay.addWidget(intro)
@@ -361,6 +418,18 @@ class HandEyePage(QWidget):
                 self._ensure_scene()
 
     def _fill_requests(self) -> None:
+        """The table lists the requested moves, or (after an import) the imported images."""
+        if self.imported_from is not None:
+            self.request_table.setHorizontalHeaderLabels(["#", "Image", "Status"])
+            self.request_table.setRowCount(len(self.captures))
+            for r, c in enumerate(self.captures):
+                self.request_table.setItem(r, 0, QTableWidgetItem(str(r + 1)))
+                item = QTableWidgetItem(c.name)
+                item.setToolTip(f"{c.name} from {self.imported_from}")
+                self.request_table.setItem(r, 1, item)
+                self.request_table.setItem(r, 2, QTableWidgetItem("—"))
+            return
+        self.request_table.setHorizontalHeaderLabels(["#", "Move", "Status"])
         self.request_table.setRowCount(len(self.requests))
         for r, req in enumerate(self.requests):
             self.request_table.setItem(r, 0, QTableWidgetItem(str(req.index + 1)))
@@ -395,7 +464,7 @@ class HandEyePage(QWidget):
                                              controller_format=self.fmt, requests=self.requests,
                                              supersample=self.sim_supersample)
             if not self.tcp_edit.text():
-                self.tcp_edit.setText(format_pose(self.scene.robot.T_flange_tcp, self.fmt, decimals=3))
+                self._set_pose_text(self.tcp_edit, format_pose(self.scene.robot.T_flange_tcp, self.fmt, decimals=3))
         self.scene.controller.fmt = self.fmt
 
     def _resolve_camera(self) -> None:
@@ -408,11 +477,17 @@ class HandEyePage(QWidget):
             self._ensure_scene()
             cam = self.scene.camera
             self.camera_note = "No camera calibration saved: using the simulator's intrinsics."
+            info = ("Camera: the simulator's intrinsics (no camera calibration saved). A hand-eye file saved now "
+                    "shows 'Stale' until the Camera step is saved.")
         elif cam is None:
             self.camera_note = "Calibrate the camera first (Calibrate > Camera): hand-eye needs its intrinsics."
+            info = "Camera: none - calibrate the camera first (Calibrate > Camera)."
         else:
             self.camera_note = ""
+            info = f"Camera: {cam.camera_id or 'calibrated'}, {cam.size[0]}x{cam.size[1]} px (saved calibration)."
         self.camera = cam
+        self.camera_info.setText(info)
+        self.camera_info.setStyleSheet("QLabel { color: #d49a00; }" if cam is None or self.camera_note else "")
 
     def selected_request(self) -> int | None:
         rows = self.request_table.selectionModel().selectedRows() if self.request_table.selectionModel() else []
@@ -426,12 +501,36 @@ class HandEyePage(QWidget):
         return None
 
     # ------------------------------------------------------------------ reactions
+    @staticmethod
+    def _set_pose_text(edit: QLineEdit, text: str) -> None:
+        edit.setText(text)
+        edit.setCursorPosition(0)  # show the start (x, y, z), not the tail of a long line
+
+    def _convert_pose_text(self, edit: QLineEdit, old: str, new: str) -> None:
+        """Rewrite a pose typed in format ``old`` in format ``new`` (left as is when it does not parse)."""
+        from core.errors import WeldscopeError
+
+        text = edit.text().replace(";", ",").replace(" ", ",")
+        try:
+            vals = [float(v) for v in text.split(",") if v.strip()]
+            if not vals:
+                return
+            T = pose_to_T(vals, old, "pose")
+        except (WeldscopeError, ValueError):
+            return
+        self._set_pose_text(edit, format_pose(T, new, decimals=3))
+
     def _on_format(self, fmt: str) -> None:
         n = 7 if fmt in ("xyzquat", "abb-quat") else 6
         self.typed_edit.setPlaceholderText(f"{n} numbers: {FORMAT_COLUMNS.get(fmt, '')}")
+        self.typed_edit.setToolTip(f"The flange pose as {n} comma-separated numbers: {FORMAT_COLUMNS.get(fmt, '')}")
+        old = getattr(self, "_typed_fmt", fmt)
+        if old != fmt:
+            self._convert_pose_text(self.typed_edit, old, fmt)
+            self._convert_pose_text(self.tcp_edit, old, fmt)
+        self._typed_fmt = fmt
         if self.scene is not None:
             self.scene.controller.fmt = fmt
-            self.tcp_edit.setText(format_pose(self.scene.robot.T_flange_tcp, fmt, decimals=3))
 
     def _on_image_source(self, *_: Any) -> None:
         sim = self.is_sim
@@ -453,6 +552,14 @@ class HandEyePage(QWidget):
         self._resolve_camera()
         self._refresh()
 
+    def _on_calibration_changed(self, kind: str) -> None:
+        if kind == "camera":
+            self._resolve_camera()
+            if self.captures or self.result is not None:
+                self._status("The camera calibration changed: its image size is checked at the next capture and "
+                             "solve; solve again before saving.")
+            self._refresh()
+
     def _on_pose_source(self, *_: Any) -> None:
         i = self.pose_source.currentIndex()
         self._settings_form.setRowVisible(self.port_row, i == 1)
@@ -467,11 +574,14 @@ class HandEyePage(QWidget):
         k = self.selected_request()
         if k is None:
             return
-        self.request_text.setText(self.requests[k].text)
+        if self.imported_from is not None:
+            self.request_text.setText(f"Imported pose {k + 1} of {len(self.captures)} from {self.imported_from}.")
+        elif k < len(self.requests):
+            self.request_text.setText(self.requests[k].text)
         cap = next((c for c in self.captures if c.request == k), None)
         if cap is not None:
             self._show_capture(cap)
-        elif self.is_sim:
+        elif self.is_sim and self.imported_from is None:
             self._preview(k)
         elif self._latest_frame is not None:
             self.image_view.set_image(self._latest_frame.image)
@@ -502,27 +612,42 @@ class HandEyePage(QWidget):
     def _busy(self) -> bool:
         return self._task is not None and self._task.running
 
+    @property
+    def setup(self) -> str:
+        return self.setup_combo.currentText()
+
     def _refresh(self) -> None:
-        d = pdv.assess([c.T_base_flange for c in self.captures]) if self.captures else None
+        d = pdv.assess([c.T_base_flange for c in self.captures], setup=self.setup) if self.captures else None
         self.meter.set_diversity(d)
         done = {c.request: c for c in self.captures}
         for r in range(self.request_table.rowCount()):
             item = self.request_table.item(r, 2)
+            if item is None:
+                continue
             if r in done:
-                item.setText("✓ captured")
+                item.setText("✓ from file" if done[r].pose_source == "file" else "✓ captured")
                 item.setForeground(QColor("#2e9d4f"))
             else:
                 item.setText("—")
                 item.setForeground(QColor("#8a949e"))
         busy = self._busy()
-        can_capture = self.camera is not None and self.spec is not None and not busy
+        can_capture = self.camera is not None and self.spec is not None and not busy and self.imported_from is None
         self.capture_button.setEnabled(can_capture)
+        self.capture_button.setToolTip("Take the board image and the flange pose of the selected request"
+                                       if self.imported_from is None else
+                                       "This is an imported session: press Clear to capture live poses instead")
         self.import_button.setEnabled(self.camera is not None and not busy)
         self.remove_button.setEnabled(not busy and bool(self.captures))
+        self.clear_button.setEnabled(not busy and bool(self.captures))
         self.solve_button.setEnabled(not busy and d is not None and not d.degenerate)
         self.solve_button.setToolTip(d.message() if d is not None and d.degenerate else "Run every method and refine")
         self.cancel_button.setEnabled(busy)
-        self.save_button.setEnabled(not busy and self.result is not None)
+        trusted = self.result is not None and self.result.acceptable
+        self.save_button.setEnabled(not busy and trusted)
+        self.save_button.setToolTip("Write the hand-eye file and mark this step done" if trusted or self.result is None
+                                    else "This result is not trustworthy (see above): fix the cause and solve again")
+        self.save_anyway_button.setVisible(self.result is not None and not self.result.acceptable)
+        self.save_anyway_button.setEnabled(not busy)
         self.torch_button.setEnabled(not busy and self.result is not None and self.result.setup == "eye-in-hand")
         if self.camera_note and not self.status_label.text():
             self._status(self.camera_note, error=self.camera is None)
@@ -594,8 +719,27 @@ class HandEyePage(QWidget):
             T = np.asarray(frame.meta["T_base_flange"], float)
         self._add_capture(k, frame.image, T, det, POSE_SOURCES[src], frame.meta.get("truth"))
 
+    def _check_image_size(self, image: np.ndarray, what: str) -> bool:
+        """False (and a message) when the image does not have the camera calibration's size."""
+        from core.errors import WeldscopeError
+
+        if self.camera is None:
+            self._status(self.camera_note or "No camera calibration.", error=True)
+            return False
+        h, w = np.asarray(image).shape[:2]
+        try:
+            self.camera.check_size((w, h), what=what)
+        except WeldscopeError as exc:
+            self._status(f"{exc} Nothing was captured.", error=True)
+            return False
+        return True
+
     def _add_capture(self, k: int, image: np.ndarray, T: np.ndarray, det: Any, source: str, truth: dict | None = None) -> None:
         self.image_view.set_image(image)
+        if not self._check_image_size(image, f"image of pose {k + 1}"):
+            self.image_view.set_overlays([])
+            self._refresh()
+            return
         if not det.found:
             self.image_view.set_overlays([])
             self._status(f"Pose {k + 1}: board not found. {det.message} Nothing was captured; adjust and capture again.",
@@ -610,10 +754,11 @@ class HandEyePage(QWidget):
         cap = Capture(image, np.asarray(T, float), det, k, f"pose {k + 1}", source, truth)
         self.captures = [c for c in self.captures if c.request != k] + [cap]
         self.captures.sort(key=lambda c: (c.request is None, c.request))
-        self.result = None
+        self._clear_result()
         self._show_capture(cap)
-        d = pdv.assess([c.T_base_flange for c in self.captures])
-        self._status(f"Captured pose {k + 1} ({det.n_points} corners, pose from {source.lower()}). {d.hint}")
+        d = pdv.assess([c.T_base_flange for c in self.captures], setup=self.setup)
+        self._status(f"Captured pose {k + 1} ({det.n_points} corners, pose from {source.lower()}). {d.hint}",
+                     error=d.degenerate and len(self.captures) >= pdv.MIN_POSES)
         nxt = self._next_open_request()
         self._refresh()
         if nxt is not None:
@@ -626,12 +771,16 @@ class HandEyePage(QWidget):
         self.image_view.set_image(cap.image)
         pts = cap.detection.image_points
         ov: list = [Points(pts, "#00ff66", 5), Polyline(pts[:2], "#ff3030", 3)]
-        ov.append(Text(10, 10, f"{cap.name}: {len(pts)} corners", "#ffffff", 12))
+        label = f"{cap.name}: {len(pts)} corners"
+        colour = "#ffffff"
         idx = [i for i, c in enumerate(self.captures) if c is cap]
         if self.result is not None and idx:
             i = idx[0]
             if i < len(self.result.residuals.per_view_rms_px):
-                ov.append(Text(10, 40, f"reprojection {self.result.residuals.per_view_rms_px[i]:.2f} px RMS", "#ffcc00", 12))
+                # One line: two labels at fixed image offsets overlap once the image is scaled down.
+                label += f", reprojection {self.result.residuals.per_view_rms_px[i]:.2f} px RMS"
+                colour = "#ffcc00"
+        ov.append(Text(10, 10, label, colour, 12))
         self.image_view.set_overlays(ov)
 
     def remove_selected(self) -> None:
@@ -639,9 +788,28 @@ class HandEyePage(QWidget):
         before = len(self.captures)
         self.captures = [c for c in self.captures if c.request != k]
         if len(self.captures) < before:
-            self.result = None
-            self._status(f"Removed pose {k + 1}; capture it again when ready.")
+            self._clear_result()
+            self._status(f"Removed pose {k + 1}" + ("." if self.imported_from else "; capture it again when ready."))
         self._refresh()
+
+    def clear_captures(self) -> None:
+        """Forget every capture (or the imported session) and show the requested poses again."""
+        if self._busy():
+            return
+        self.captures = []
+        self.imported_from = None
+        self._clear_result()
+        self._fill_requests()
+        self.progress.setValue(0)
+        self.image_view.set_overlays([])
+        self._refresh()
+        self.request_table.selectRow(0)
+        self._status("Cleared. Capture the start pose, then follow the requested moves.")
+
+    def _clear_result(self) -> None:
+        self.result = None
+        self.results_table.setRowCount(0)
+        self.result_label.setText("")
 
     # ------------------------------------------------------------------ import
     def _import_dialog(self) -> None:
@@ -669,14 +837,29 @@ class HandEyePage(QWidget):
         for i, (T, v, img) in enumerate(zip(session.T_base_flange, session.views, session.images)):
             h, w = img.shape[:2]
             det = Detection(True, v.image_points_px, v.object_points_mm, np.arange(len(v.image_points_px)), (w, h), name=v.name)
-            caps.append(Capture(img, T, det, i if i < len(self.requests) else None, v.name, "file"))
+            # The imported rows are listed as they are: which requested move each is cannot be known.
+            caps.append(Capture(img, T, det, i, v.name, "file"))
         self.captures = caps
-        self.result = None
+        self.imported_from = Path(path).name
+        self._clear_result()
+        self._fill_requests()
+        self.progress.setValue(100)
+        n_rows = len(caps) + len(session.skipped)
         msg = f"Imported {len(caps)} poses from {path}."
         if session.skipped:
-            msg += " Skipped: " + "; ".join(session.skipped[:3])
-        self._status(msg)
+            msg += (f" {len(session.skipped)} of the {n_rows} images were skipped (no board found or ambiguous): "
+                    + "; ".join(session.skipped[:3]) + (" ..." if len(session.skipped) > 3 else ""))
+        d = pdv.assess([c.T_base_flange for c in caps], setup=self.setup) if caps else None
+        if d is not None and d.degenerate:
+            msg += " " + d.hint
+        self._status(msg, error=bool(session.skipped) or (d is not None and d.degenerate))
         self._refresh()
+        if caps:
+            self.request_table.blockSignals(True)
+            self.request_table.selectRow(0)
+            self.request_table.blockSignals(False)
+            self.request_text.setText(f"Imported pose 1 of {len(caps)} from {self.imported_from}.")
+            self._show_capture(caps[0])
 
     # ------------------------------------------------------------------ solve
     def solve(self) -> None:
@@ -684,12 +867,16 @@ class HandEyePage(QWidget):
 
         if self._busy() or not self.captures or self.camera is None:
             return
+        for c in self.captures:
+            if not self._check_image_size(c.image, f"image of {c.name}"):
+                self._status(self.status_label.text().replace("Nothing was captured.", "Remove it or use the matching "
+                                                             "camera calibration, then solve."), error=True)
+                return
         views = [BoardView(c.detection.image_points, c.detection.object_points, c.name) for c in self.captures]
         Tb = [c.T_base_flange for c in self.captures]
         self.progress.setValue(0)
         self._status(f"Solving with {len(views)} poses: Tsai, Park, Horaud, Andreff, Daniilidis, then refinement…")
-        self._start(calibrate_hand_eye, Tb, views, self.camera, setup=self.setup_combo.currentText(),
-                    on_done=self._solved)
+        self._start(calibrate_hand_eye, Tb, views, self.camera, setup=self.setup, on_done=self._solved)
 
     def _solved(self, res: Any) -> None:
         from core.calib.hand_eye import transform_error
@@ -702,15 +889,15 @@ class HandEyePage(QWidget):
         for r, c in enumerate(cands):
             chosen = c.ok and c.method == res.method
             label = c.method.replace("refined (from ", "refined (")
-            vals = [label + ("  ✓" if chosen else "")]
+            vals = [label + (" ✓" if chosen else "")]
             tip = c.note
-            if c.ok:
+            if c.residuals is not None:  # usable, or marked failed because its residuals are far off
                 q = c.residuals
-                vals += [f"{q.rms_px:.2f}", f"{q.rms_mm:.3f}", f"{q.rms_deg:.3f}", f"{q.score:.3f}"]
+                vals += [_num(q.rms_px, 2), _num(q.rms_mm, 3), _num(q.rms_deg, 3), _num(q.score, 2)]
                 tip = (f"{c.method}: reprojection {q.rms_px:.2f} px RMS (max {q.max_px:.1f}), board through the views "
                        f"{q.rms_mm:.3f} mm / {q.rms_deg:.3f} deg RMS, implied robot pose noise {q.pose_rms_mm:.3f} mm / "
-                       f"{q.pose_rms_deg:.4f} deg, score {q.score:.3f}")
-                if truth is not None:
+                       f"{q.pose_rms_deg:.4f} deg, score {q.score:.3f}" + (f"\n{c.note}" if c.note else ""))
+                if truth is not None and c.T_X is not None:
                     e = transform_error(c.T_X, truth)
                     self.truth_errors[c.method] = e
                     tip += f"\nvs simulator truth: {e[0]:.4f} deg, {e[1]:.3f} mm"
@@ -725,7 +912,8 @@ class HandEyePage(QWidget):
                     f = it.font()
                     f.setBold(True)
                     it.setFont(f)
-                    it.setBackground(QColor("#1f4d2e"))
+                    bad = not res.acceptable
+                    it.setBackground(QColor("#5a2323" if bad else "#1f4d2e"))
                     it.setForeground(QColor("#ffffff"))
                 self.results_table.setItem(r, col, it)
         X = res.T_X
@@ -734,15 +922,21 @@ class HandEyePage(QWidget):
         text = (f"<b>{res.method}</b> from {res.n_poses} poses: {name} t = ({X[0, 3]:.2f}, {X[1, 3]:.2f}, {X[2, 3]:.2f}) mm, "
                 f"rotation {angle:.2f}°. Residuals {res.residuals.rms_px:.2f} px, {res.residuals.rms_mm:.3f} mm, "
                 f"{res.residuals.rms_deg:.3f}° (score {res.residuals.score:.2f}).")
+        u = res.uncertainty
+        if u is not None:
+            text += f" Uncertainty (1σ) ±{u.position_mm:.3f} mm, ±{u.rotation_deg:.4f}°."
         if res.method in self.truth_errors:
             e = self.truth_errors[res.method]
             text += f" <i>vs simulator truth: {e[0]:.3f}°, {e[1]:.3f} mm.</i>"
         if not res.acceptable:
-            text += " <span style='color:#ff6b5e'><b>Not trustworthy</b>: residuals far above the noise. " + \
-                    " ".join(n for n in res.notes if "pose format" in n) + "</span>"
+            text = ("<span style='color:#ff6b5e'><b>Not trustworthy - not saved.</b> " + " ".join(res.problems) +
+                    "</span><br>" + text)
         self.result_label.setText(text)
-        self._status("Solved. " + (" ".join(res.notes[:2]) if res.notes else "Check the residuals, then measure the laser "
-                                   "line (tab 'Laser behind torch') and save."))
+        self.result_scroll.verticalScrollBar().setValue(0)
+        if res.acceptable:
+            self._status("Solved. Check the residuals, then measure the laser line (tab 'Laser line') and save.")
+        else:
+            self._status("Solved, but the result is not trustworthy (see above): Save is disabled.", error=True)
         self.progress.setValue(100)
         self._refresh()
         if self.tabs.currentIndex() == 1:
@@ -794,9 +988,14 @@ class HandEyePage(QWidget):
             self.view3d_label.setText(f"3-D view unavailable: {exc}")
             return
         if self._scene3d is None:
+            sizes = self.splitter.sizes()
             self._scene3d = Scene3D()
+            # The VTK widget's size hint is large: without this the splitter squeezes the centre.
+            self._scene3d.setMinimumSize(200, 200)
+            self._scene3d.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Ignored)
             self.view3d_label.hide()
             self.view3d_holder.layout().addWidget(self._scene3d)
+            self.splitter.setSizes(sizes)
         s = self._scene3d
         res = self.result
         eye_in_hand = res.setup == "eye-in-hand"
@@ -822,6 +1021,11 @@ class HandEyePage(QWidget):
         span = float(np.ptp(np.vstack([pts, np.zeros((1, 3))]), axis=0).max())
         s.set_view(centre + np.array([0.9, -1.4, 0.9]) * span, centre, (0, 0, 1))
         s.reset_camera()  # same direction, fitted to everything shown
+        try:  # a little margin so the base at the edge is not cut off
+            s.plotter.camera.zoom(0.85)
+            s.request_render()
+        except Exception:  # noqa: BLE001 - cosmetic
+            pass
 
     # ------------------------------------------------------------------ torch offset
     def measure_torch(self) -> None:
@@ -892,11 +1096,31 @@ class HandEyePage(QWidget):
     def default_path(self) -> Path:
         return Path(self.context.data_dir) / "calibrations" / "hand_eye.json"
 
-    def save(self, path: str | Path | None = None) -> Path | None:
-        """Write the hand-eye file (and the torch offset when measured); marks the step done."""
+    def _save_anyway(self) -> None:
+        """Save a result marked not trustworthy, after an explicit confirmation."""
+        if self.result is None or self.result.acceptable:
+            self.save()
+            return
+        box = QMessageBox(QMessageBox.Icon.Warning, "Save an untrustworthy hand-eye calibration?",
+                          "This result is not trustworthy:\n\n" + "\n".join(self.result.problems) +
+                          "\n\nScans placed with it can be wrong. Save it anyway (it is marked not trustworthy in the "
+                          "file)?", QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Cancel, self)
+        box.setDefaultButton(QMessageBox.StandardButton.Cancel)
+        if box.exec() == QMessageBox.StandardButton.Save:
+            self.save(confirmed_untrusted=True)
+
+    def save(self, path: str | Path | None = None, confirmed_untrusted: bool = False) -> Path | None:
+        """Write the hand-eye file (and the torch offset when measured); marks the step done.
+
+        A result that is not acceptable (``result.problems``) is refused unless
+        ``confirmed_untrusted`` (the "Save anyway…" confirmation); returns None when nothing was written.
+        """
         from core.calib.hand_eye_file import result_to_dict, save_hand_eye
 
         if self.result is None:
+            return None
+        if not self.result.acceptable and not confirmed_untrusted:
+            self._status("Not saved: the result is not trustworthy. " + " ".join(self.result.problems), error=True)
             return None
         p = Path(path) if path is not None else self.default_path()
         T_tcp = getattr(self, "_torch_T", None)
@@ -915,7 +1139,13 @@ class HandEyePage(QWidget):
         self.saved_path = p
         if hasattr(self.context, "set_calibration"):
             self.context.set_calibration("hand_eye", p)
-        self._status(f"Saved {p}.")
+        msg = f"Saved {p}."
+        if not self.result.acceptable:
+            msg += " It is marked not trustworthy."
+        if self.camera_note and self.is_sim:
+            msg += (" The step shows 'Stale' because no camera calibration is saved (the simulator's intrinsics were "
+                    "used): calibrate the camera, then redo hand-eye.")
+        self._status(msg, error=not self.result.acceptable)
         return p
 
     def closeEvent(self, event) -> None:  # noqa: N802
@@ -925,6 +1155,23 @@ class HandEyePage(QWidget):
         if self._scene3d is not None:
             self._scene3d.close()
         super().closeEvent(event)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _num(v: float, decimals: int) -> str:
+    """A table number that stays short: 3.19, 0.318 ... 27.5, 3952 -> 3.95k, 60391 -> 60.4k."""
+    if not np.isfinite(v):
+        return "—"
+    a = abs(v)
+    if a >= 1e6:
+        return f"{v / 1e6:.3g}M"
+    if a >= 1000:
+        return f"{v / 1000:.3g}k"
+    if a >= 100:
+        return f"{v:.0f}"
+    if a >= 10:
+        return f"{v:.1f}"
+    return f"{v:.{decimals}f}"
 
 
 # ----------------------------------------------------------------------------- 3-D helpers
