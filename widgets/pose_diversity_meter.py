@@ -17,6 +17,7 @@ from PySide6.QtWidgets import QGridLayout, QLabel, QProgressBar, QVBoxLayout, QW
 from core.calib import pose_diversity as pdv
 
 GOOD, FAIR, BAD = "#2e9d4f", "#d49a00", "#c8372d"
+NEUTRAL = "#aab4be"
 
 
 def _bar(maximum: int = 100) -> QProgressBar:
@@ -83,7 +84,9 @@ class PoseDiversityMeter(QWidget):
             self._set("score", self.score_bar, 0, "no poses yet", BAD)
             for key, (_, bar) in self.rows.items():
                 self._set(key, bar, 0, "-", BAD)
-            self._hint(f"Capture the start pose, then follow the requested moves ({pdv.RECOMMENDED_POSES} or more poses).", BAD)
+            # Nothing done yet is not an error: a neutral hint, not a red one.
+            self._hint(f"Capture the start pose, then follow the requested moves ({pdv.RECOMMENDED_POSES} or more poses).",
+                       NEUTRAL)
             return
         colour = GOOD if d.ok else (BAD if d.degenerate else FAIR)
         self._set("score", self.score_bar, d.score, f"{d.score * 100:.0f} %", colour)

@@ -82,21 +82,43 @@ def test_indexed_dots_match_truth(frames, result):
 def test_bad_planes_are_refused_or_used_by_rule(scene, frames):
     L = [f.image.copy() for f in frames]
     R = [f.right.copy() for f in frames]
-    # plane 2: red dot covered in the right image
+    # plane 2: red dot covered in the right image, and a card over the left ~45 % of the left image
+    # (on its own that image would be a partial plane, used where its dots are)
     t = truth(frames[2], "right")
     R[2] = patch_swap(R[2], t[(2, 0)], t[(0, 0)])
+    L[2][:, :270] = 60
     # plane 4: a card hides the left ~45 % of both images (cutting through dots)
     L[4][:, :270] = 60
     R[4][:, :270] = 60
     # plane 6: the origin looks one column off (a red sticker on the neighbour, red dot covered)
     L[6] = move_origin(frames[6], "left")
     R[6] = move_origin(frames[6], "right")
-    res = calibrate_preset_stereo(L, R, scene.planes_y_mm, validate=False)
-    st = {r.plane: r for r in res.planes}
+    res = calibrate_preset_stereo(L, R, scene.planes_y_mm, validate=False,
+                                  sources_left=[f"L/p{i:02d}.png" for i in range(N_PLANES)],
+                                  sources_right=[f"R/p{i:02d}.png" for i in range(N_PLANES)])
+    st = {r.index: r for r in res.planes}
     assert st[2].status == "refused" and any("red origin" in m for m in st[2].messages)
     assert st[4].status == "partial"
     assert st[6].status == "refused" and any("off the neighbouring planes" in m for m in st[6].messages)
     assert [p for p, r in st.items() if r.status == "used"] == [0, 1, 3, 5, 7, 8]
+    # one numbering: people read 1-based "plane N of 9" with y and the file; JSON has the 0-based "index"
+    assert res.planes[2].left["status"] == "partial"          # the left image alone was partial ...
+    for m in st[2].messages + st[2].left["messages"] + st[6].messages:
+        assert "used where dots were found" not in m           # ... but the plane is refused: no message says "used"
+    m2 = " ".join(st[2].messages)
+    assert "plane 3 of 9 (y = -5.00 mm), R/p02.png: the red origin" in m2
+    assert "plane 3 of 9 (y = -5.00 mm), L/p02.png: partial plane" in m2 and "not used" in m2 and "right image" in m2
+    assert "plane 7 of 9 (y = +5.00 mm), " in " ".join(st[6].messages)
+    assert "used where dots were found" in " ".join(st[4].messages)   # the partial plane that is used says so
+    summ = json.loads(json.dumps(res.summary()))
+    assert [p["index"] for p in summ["planes_refused"]] == [2, 6] and "plane" not in summ["planes_refused"][0]
+    assert summ["planes_refused"][0]["left"] == "L/p02.png" and summ["planes_refused"][0]["y_mm"] == -5.0
+    assert [p["index"] for p in summ["planes_partial"]] == [4]
+    assert res.calibration.meta["refused_planes"] == [{"index": 2, "y_mm": -5.0}, {"index": 6, "y_mm": 5.0}]
+    from app.commands.calibrate_preset_stereo import plane_warnings
+    lines = plane_warnings(res.planes)
+    assert "warning: plane 3 of 9 (y = -5.00 mm) REFUSED, left out of the calibration; re-take it:" in lines
+    assert "warning: plane 5 of 9 (y = +0.00 mm) PARTIAL, used where its dots were found:" in lines
     cal = res.calibration
     assert len(cal.planes_y_mm) == N_PLANES - 2
     # the partial plane's dots are the right ones

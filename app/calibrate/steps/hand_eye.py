@@ -35,8 +35,8 @@ from core.calib.robot_poses import FORMAT_COLUMNS, POSE_FORMATS, format_pose, po
 from widgets.image_view import ImageView, Points, Polyline, Text
 from widgets.pose_diversity_meter import PoseDiversityMeter
 
-IMAGE_SOURCES = ("Simulated cell", "Live source")
-POSE_SOURCES = ("Sim. controller", "Controller (serial)", "Typed in", "Frame metadata")
+IMAGE_SOURCES = ("Simulated robot cell", "Live source")
+POSE_SOURCES = ("Simulated controller", "Robot controller (serial)", "Typed in", "Frame metadata")
 #: Long names of the sources, for tooltips and messages.
 POSE_SOURCE_TEXT = ("the simulated robot controller (POSE? over the pose protocol)",
                     "the robot controller over the serial pose protocol (POSE?)", "the pose typed in below",
