@@ -38,37 +38,67 @@ def _num(s: str, path: str, line: int, col: str) -> float:
     if s == "" or s.lower() == "nan":
         return math.nan
     try:
-        return float(s)
+        v = float(s)
     except ValueError:
         raise InputError(f"{path}, line {line}: {col} '{s}' is not a number.") from None
+    if math.isinf(v):
+        raise InputError(f"{path}, line {line}: {col} is '{s}', not a finite number; leave it empty where "
+                         "there is no value.")
+    return v
 
 
 def read_profiles_csv(path: str | Path) -> dict:
-    """Columns as arrays: profile (str), x_mm, z_mm, intensity, saturated (bool)."""
+    """Columns as arrays: profile (str), x_mm, z_mm, intensity, saturated (bool).
+
+    Every row must have exactly as many fields as the header (an empty field is written as
+    nothing between two commas): a truncated or over-long row is an error naming its line, never
+    read as a lost point. Blank lines are skipped.
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputError(f"profile file {p} does not exist.") from None
-    rd = csv.DictReader(io.StringIO(text))
-    if rd.fieldnames is None:
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"profile file {p} cannot be read as text: {exc}.") from None
+    rd = csv.reader(io.StringIO(text))
+    header = None
+    for header in rd:
+        if any(c.strip() for c in header):
+            break
+    else:
+        header = None
+    if header is None:
         raise InputError(f"{p} is empty.")
-    fields = [f.strip() for f in rd.fieldnames]
+    fields = [f.strip() for f in header]
     missing = [c for c in REQUIRED if c not in fields]
     if missing:
         raise InputError(f"{p} lacks the column(s) {', '.join(missing)}; the header must contain "
                          f"{','.join(REQUIRED)} (found: {','.join(fields)}).")
-    rd.fieldnames = fields
+    col = {name: fields.index(name) for name in REQUIRED}
+    i_sat = fields.index("saturated") if "saturated" in fields else None
+    n_fields = len(fields)
     prof, xs, zs, ins, sat = [], [], [], [], []
-    for i, row in enumerate(rd, start=2):
-        prof.append((row["profile"] or "").strip())
-        x = _num(row["x_mm"] or "", str(p), i, "x_mm")
-        if not math.isfinite(x):
-            raise InputError(f"{p}, line {i}: x_mm is empty; every point needs its position across the weld.")
-        xs.append(x)
-        zs.append(_num(row["z_mm"] or "", str(p), i, "z_mm"))
-        ins.append(_num(row["intensity"] or "", str(p), i, "intensity"))
-        sat.append((row.get("saturated") or "0").strip() in ("1", "true", "True"))
+    try:
+        for row in rd:
+            i = rd.line_num
+            if not any(c.strip() for c in row):
+                continue
+            if len(row) != n_fields:
+                raise InputError(
+                    f"{p}, line {i}: {len(row)} field(s) but the header has {n_fields} ({','.join(fields)}); "
+                    "the row is truncated or has extra fields. Every row needs all columns; leave a value "
+                    "empty (nothing between the commas) where it is missing.")
+            prof.append(row[col["profile"]].strip())
+            x = _num(row[col["x_mm"]], str(p), i, "x_mm")
+            if not math.isfinite(x):
+                raise InputError(f"{p}, line {i}: x_mm is empty; every point needs its position across the weld.")
+            xs.append(x)
+            zs.append(_num(row[col["z_mm"]], str(p), i, "z_mm"))
+            ins.append(_num(row[col["intensity"]], str(p), i, "intensity"))
+            sat.append(i_sat is not None and row[i_sat].strip() in ("1", "true", "True"))
+    except csv.Error as exc:
+        raise InputError(f"{p}, line {rd.line_num}: not a valid CSV row ({exc}).") from None
     if not xs:
         raise InputError(f"{p} has a header but no points.")
     return {"profile": np.array(prof, dtype=object), "x_mm": np.array(xs), "z_mm": np.array(zs),

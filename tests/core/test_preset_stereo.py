@@ -245,3 +245,28 @@ def test_rig_ground_truth_api(rig):
     assert u0[1, 0] < u0[0, 0] and u0[2, 1] < u0[0, 1]
     zl, _ = rig.depth(np.array([[0, 5.0, 0], [0, -5.0, 0]]))
     assert zl[0] < zl[1]
+
+
+def test_pairs_csv_errors_name_the_file_line(tmp_path):
+    """Our own message with the 1-based line of the file (comments and blank lines counted), never numpy's."""
+    from app.commands.stereo_triangulate import read_pairs
+
+    p = tmp_path / "pairs.csv"
+    cases = {
+        "u1,v1,u2,v2\n100,200,nan,300\n1,2,3\nabc,1,2,3\n": "line 3: 3 value(s) where the header has 4 columns",
+        "u1,v1,u2,v2\n100,200,,300\n300,250,310,260\n": "line 2: u2 is empty",
+        "# comment\n\n1,2,3,4\n1,2,abc,4\n": "line 4: u2 is 'abc', not a number",
+        "1,2,3,4\n1,2,3,4,5\n": "line 2: 5 value(s) where 4 are expected",
+        "u1,v1,u2,v2\n1,inf,3,4\n": "line 2: v1 is infinite",
+        "\na,b\n1,2\n": "line 2: the header must name the columns u1,v1,u2,v2",
+    }
+    for text, expected in cases.items():
+        p.write_text(text)
+        with pytest.raises(InputError) as ei:
+            read_pairs(p)
+        msg = str(ei.value)
+        assert msg.startswith(f"{p}, {expected}"), msg
+        assert "usecols" not in msg and "row 0" not in msg and "float64" not in msg
+    # columns by name in any order, extra columns ignored; nan passes through (one output row per pair)
+    p.write_text("v2,u2,id,v1,u1\n4,3,x,2,1\n8,nan,y,6,5\n")
+    np.testing.assert_array_equal(read_pairs(p), [[1, 2, 3, 4], [5, 6, np.nan, 8]])

@@ -86,7 +86,7 @@ def test_bad_planes_are_refused_or_used_by_rule(scene, frames):
     # (on its own that image would be a partial plane, used where its dots are)
     t = truth(frames[2], "right")
     R[2] = patch_swap(R[2], t[(2, 0)], t[(0, 0)])
-    L[2][:, :270] = 60
+    L[2][:, :250] = 60
     # plane 4: a card hides the left ~45 % of both images (cutting through dots)
     L[4][:, :270] = 60
     R[4][:, :270] = 60
@@ -185,6 +185,10 @@ def test_cli_calibrate_and_triangulate(scene, frames, tmp_path, capsys):
     bad.write_text("a,b,c\n1,2,3\n")
     rc = cli_main(["stereo", "triangulate", "--calibration", str(out), "--pairs", str(bad), "--out", str(tmp_path / "o.csv")])
     assert rc == 2 and "u1,v1,u2,v2" in capsys.readouterr().err
+    bad.write_text("u1,v1,u2,v2\n100,200,nan,300\n1,2,3\n")
+    rc = cli_main(["stereo", "triangulate", "--calibration", str(out), "--pairs", str(bad), "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"{bad}, line 3: 3 value(s)" in err and "usecols" not in err, err
 
 
 def test_scene_frames_and_truth(scene, frames):

@@ -59,3 +59,26 @@ def test_repair_csv_errors(tmp_path, capsys):
     q.write_text("profile,x_mm,z_mm,intensity\n0,abc,1,1\n")
     assert main(["repair", str(q), "--out", str(tmp_path / "o.csv")]) == 2
     assert "line 2" in capsys.readouterr().err
+
+
+def test_rows_with_the_wrong_field_count_are_errors(tmp_path, capsys):
+    """A truncated last row ("1,-0.3") must not pass for a lost point; an extra field neither."""
+    good = "profile,x_mm,z_mm,intensity\n0,-0.2,1.0,1.0\n0,-0.1,,1.0\n\n0,0.0,1.0,1.0\n"
+    out = tmp_path / "o.csv"
+    for tail, line in (("1,-0.3", 6), ("1,-0.3,1.0,1.0,7\n", 6)):
+        p = tmp_path / "t.csv"
+        p.write_text(good + tail)
+        assert main(["repair", str(p), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"t.csv, line {line}:" in err and "header has 4" in err, err
+        assert not out.exists()
+    p = tmp_path / "inf.csv"
+    p.write_text("profile,x_mm,z_mm,intensity\n0,0,1,1\n0,0.1,inf,1\n")
+    assert main(["repair", str(p), "--out", str(out)]) == 2
+    assert "line 3: z_mm is 'inf'" in capsys.readouterr().err
+    # the same rows complete (the blank line skipped, an empty z kept as a lost point) are accepted
+    p = tmp_path / "ok.csv"
+    p.write_text(good + "1,-0.3,,\n")
+    assert main(["repair", str(p), "--out", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["points"] == 4
+    assert [r["repaired"] for r in csv.DictReader(open(out))] == ["0", "", "0", ""]

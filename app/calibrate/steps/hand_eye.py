@@ -289,8 +289,8 @@ class HandEyePage(QWidget):
         # Always room for the header and the six methods, whatever the text below says.
         rowh = self.results_table.fontMetrics().height() + 10
         self.results_table.verticalHeader().setDefaultSectionSize(rowh)
-        self.results_table.setMinimumHeight(7 * rowh + 8)
-        rr.addWidget(self.results_table, 1)
+        self.results_table.setFixedHeight(7 * rowh + 8)
+        rr.addWidget(self.results_table)
         self.result_label = QLabel()
         self.result_label.setWordWrap(True)
         self.result_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
@@ -300,9 +300,8 @@ class HandEyePage(QWidget):
         self.result_scroll.setWidgetResizable(True)
         self.result_scroll.setFrameShape(QFrame.Shape.NoFrame)
         self.result_scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-        self.result_scroll.setMaximumHeight(9 * self.result_label.fontMetrics().height())
-        self.result_scroll.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
-        rr.addWidget(self.result_scroll)
+        self.result_scroll.setMinimumHeight(4 * self.result_label.fontMetrics().height())
+        rr.addWidget(self.result_scroll, 1)
         srow2 = QHBoxLayout()
         self.save_button = QPushButton("Save calibration")
         self.save_button.setObjectName("primaryButton")
@@ -477,8 +476,7 @@ class HandEyePage(QWidget):
             self._ensure_scene()
             cam = self.scene.camera
             self.camera_note = "No camera calibration saved: using the simulator's intrinsics."
-            info = ("Camera: the simulator's intrinsics (no camera calibration saved). A hand-eye file saved now "
-                    "shows 'Stale' until the Camera step is saved.")
+            info = "Camera: simulator intrinsics (none saved), so a saved result shows 'Stale'."
         elif cam is None:
             self.camera_note = "Calibrate the camera first (Calibrate > Camera): hand-eye needs its intrinsics."
             info = "Camera: none - calibrate the camera first (Calibrate > Camera)."
@@ -888,7 +886,7 @@ class HandEyePage(QWidget):
         self.truth_errors: dict[str, tuple[float, float]] = {}
         for r, c in enumerate(cands):
             chosen = c.ok and c.method == res.method
-            label = c.method.replace("refined (from ", "refined (")
+            label = "refined" if c.method.startswith("refined") else c.method  # "from ..." in the tooltip and text
             vals = [label + (" ✓" if chosen else "")]
             tip = c.note
             if c.residuals is not None:  # usable, or marked failed because its residuals are far off

@@ -37,7 +37,7 @@ from widgets.scene3d import Scene3D
 MAX_SCAN_POINTS = 200_000
 SCENE_UPDATE_MS = 200
 TRUTH_COLOUR = "#00e676"
-MEASURED_STRIPE_COLOUR = "#ff9100"
+MEASURED_STRIPE_COLOUR = "#b3ff9100"     # orange, 70 % opaque: the image's line stays visible
 
 
 class ScanBuffer:

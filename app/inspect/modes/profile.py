@@ -105,8 +105,8 @@ class ProfileProcessor:
         if c is None:
             return ""
         if c.nominal:
-            return ("simulator nominal calibration: the simulator's exact camera and light plane "
-                    f"(no calibration saved; {c.label})")
+            return ("simulator nominal calibration: the simulator's exact camera and light plane"
+                    + (f" of scene {c.scene}" if c.scene else "") + " (no calibration saved)")
         return f"measured with {c.describe()}"
 
     # ---- configuration (GUI thread)

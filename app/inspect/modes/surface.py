@@ -234,6 +234,8 @@ class SurfacePage(QWidget):
         self.stop_button.clicked.connect(self.stop_pass)
         self.open_button.clicked.connect(self._open_map_dialog)
         context.frame_arrived.connect(self.on_frame)
+        if hasattr(context, "source_changed"):
+            context.source_changed.connect(lambda _spec: self.end_live_pass("the source changed"))
         runner = getattr(context, "source_runner", None)
         self._fed_by_runner = runner is not None and hasattr(runner, "add_processor")
         if self._fed_by_runner:
@@ -398,6 +400,9 @@ class SurfacePage(QWidget):
             lo, hi = np.percentile(x[meas], [1, 99])
             self._live_grid = np.arange(lo, hi, LIVE_DX_MM)
             self._live_calibration = calibration
+        if self._live_last_y is not None and y < self._live_last_y - 1.0:
+            self.end_live_pass("the encoder ran backwards (a new pass)")
+            return
         if self._live_last_y is not None and y <= self._live_last_y:
             return
         if self.model is None:
@@ -419,6 +424,20 @@ class SurfacePage(QWidget):
                 self._queue(np.full((1, self._live_grid.size), np.nan), None, None)
         self._live_last_y = y
         self._queue_live(x, z, inten, flags)
+
+    def end_live_pass(self, why: str) -> None:
+        """Finish the live pass (the last segments are evaluated) and stop collecting."""
+        if not self._live:
+            return
+        self._live_collect = False
+        self._live = False
+        if self.model is not None:
+            self._queue(None, None, None)           # finish marker
+            self.status.setText(f"Live pass ended: {why}. {self.live_summary()}. Start pass for a new one.")
+        else:
+            self.status.setText(f"Live pass ended: {why}.")
+        self.start_button.setEnabled(True)
+        self.stop_button.setEnabled(False)
 
     def _queue_live(self, x, z, inten, flags) -> None:
         from core.laser.live import resample_profile
