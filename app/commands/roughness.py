@@ -11,8 +11,8 @@ Sanity checks (``check_figures``), each a warning on stderr and in ``warnings``:
 - a flat roughness surface (Sq below 1 pm): Ssk and Sku are 0/0 and DTC / Tamura have no
   texture to measure, so they are reported as null (JSON) / "undefined", never as numbers;
 - heights that look like um or nm rather than mm: Sa above 1 mm (beyond the coarsest
-  comparison grade, Ra 800 um), a roughness height Sz larger than the evaluated map is wide,
-  or every height a whole number (typical of um / nm counts);
+  comparison grade, Ra 800 um; the message adds when Sz also exceeds the evaluated map's
+  width), or every height a whole number (typical of um / nm counts);
 - slopes steeper than a laser scanner measures: Sdq above 1 (rms slope over 45 deg), typical of
   heights in um read as mm or of a spacing too small;
 - heights that look like metres: Sa below 1 nm.
@@ -78,8 +78,8 @@ def check_figures(figures: dict, z_mm: np.ndarray, evaluated_mm: tuple[float, fl
     unit_hints = []
     if sa_mm > MAX_SA_MM:
         unit_hints.append(f"Sa = {sa_mm:.3g} mm is beyond the coarsest comparison grade (Ra 800 um)")
-    if sz_mm > min(evaluated_mm):
-        unit_hints.append(f"the roughness height Sz = {sz_mm:.3g} mm exceeds the evaluated area "
+    if sa_mm > MAX_SA_MM and sz_mm > min(evaluated_mm):
+        unit_hints.append(f"its roughness height Sz = {sz_mm:.3g} mm exceeds the evaluated area "
                           f"({evaluated_mm[0]:.3g} x {evaluated_mm[1]:.3g} mm)")
     if finite.size and np.array_equal(finite, np.round(finite)) and np.ptp(finite) > 0:
         unit_hints.append("every height is a whole number, typical of um or nm counts")

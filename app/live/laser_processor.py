@@ -233,14 +233,21 @@ class LaserPipeline(QObject):
             else:
                 enc = meta.get("encoder_mm")
                 enc = float(enc) if isinstance(enc, (int, float)) and np.isfinite(enc) else None
-                result = profiler.process(frame.image, encoder_mm=enc, T_base_flange=meta.get("T_base_flange"),
-                                          index=getattr(frame, "index", None))
-                self._annotate(frame, result, profiler)
-                self.frame_problem = ""
-                self.frames_processed += 1
-                self.last_calibration = result.calibration
-                self.last_source = profiler.calibration.source
-                self.last_laser_calibration = profiler.calibration
+                from core.errors import WeldscopeError
+
+                try:
+                    result = profiler.process(frame.image, encoder_mm=enc, T_base_flange=meta.get("T_base_flange"),
+                                              index=getattr(frame, "index", None))
+                except (WeldscopeError, ValueError) as exc:     # e.g. an image too small for the detector
+                    self.frame_problem = str(exc)
+                    result = None
+                if result is not None:
+                    self._annotate(frame, result, profiler)
+                    self.frame_problem = ""
+                    self.frames_processed += 1
+                    self.last_calibration = result.calibration
+                    self.last_source = profiler.calibration.source
+                    self.last_laser_calibration = profiler.calibration
         with self._lock:
             self._last_frame, self._last_result = frame, result
         return result

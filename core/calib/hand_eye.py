@@ -740,6 +740,26 @@ def estimate_uncertainty(problem: "_Problem", X: np.ndarray, Y: np.ndarray, delt
     )
 
 
+def cramer_rao_bound(
+    T_base_flange_true: list[np.ndarray], views: list[BoardView], camera: CameraModel, T_X: np.ndarray, T_Y: np.ndarray,
+    setup: str = "eye-in-hand", image_sigma_px: float = 0.05, pose_sigma_mm: float = 0.1, pose_sigma_deg: float = 0.02,
+) -> Uncertainty:
+    """The Cramer-Rao bound on X for a pose set: the uncertainty no unbiased estimator can beat.
+
+    The Fisher information of the joint problem (``_Problem``) at the true X, Y and true flange
+    poses, for corner noise ``image_sigma_px`` and robot pose noise ``pose_sigma_mm`` /
+    ``pose_sigma_deg``; ``views`` give which corners are seen (their image points are not used).
+    ``position_mm`` / ``rotation_deg`` of the result are the smallest achievable RMS errors (for
+    benchmarks: an estimator is efficient when its RMS error matches them).
+    """
+    pr = _Problem([np.asarray(T, float) for T in T_base_flange_true], setup, views, camera,
+                  NoiseModel(image_sigma_px, pose_sigma_mm, pose_sigma_deg))
+    unc = estimate_uncertainty(pr, np.asarray(T_X, float), np.asarray(T_Y, float), np.zeros((len(views), 6)), 1.0)
+    if unc is None:
+        raise CalibrationError("The Fisher information of this pose set is singular (X is not observable).")
+    return unc
+
+
 # --------------------------------------------------------------------------- main entry
 def _score(problem: _Problem, X: np.ndarray, Y: np.ndarray, deltas: np.ndarray | None = None, cost: float | None = None) -> tuple[float, float, float]:
     """(score, pose_rms_mm, pose_rms_deg) of a candidate; solves the pose corrections if not given."""
@@ -894,9 +914,11 @@ def calibrate_hand_eye(
             "to its pose.")
     name_x = "T_flange_cam" if setup == "eye-in-hand" else "T_base_cam"
     if unc is None:
-        problems.append(f"The uncertainty of {name_x} could not be estimated (the pose set does not determine it), "
-                        "so it cannot be trusted. Add poses with rotations about different tool axes.")
-    elif unc.position_mm > max_uncertainty_mm or unc.rotation_deg > max_uncertainty_deg:
+        if not problems:
+            problems.append(f"The uncertainty of {name_x} could not be estimated (the pose set does not determine it), "
+                            "so it cannot be trusted. Add poses with rotations about different tool axes.")
+    elif (unc.position_mm > max_uncertainty_mm or unc.rotation_deg > max_uncertainty_deg) and not problems:
+        # (with residuals far above the noise the uncertainty means nothing: that problem is reported alone)
         more = " ".join(div.hints[:2]) or ("Add poses with larger rotations (30 deg or more) about the tool X, Y and "
                                            "Z axes.")
         problems.append(

@@ -634,6 +634,7 @@ class PlaneReport:
     source_left: str | None = None
     source_right: str | None = None
     n_planes: int = 0
+    name: str | None = None
 
     @property
     def number(self) -> int:
@@ -646,8 +647,8 @@ class PlaneReport:
         return self.index
 
     def label(self) -> str:
-        """"plane N of M (y = +Y.YY mm)" for people."""
-        return plane_label(self.index, self.n_planes, self.y_mm)
+        """"plane N of M (y = +Y.YY mm)" for people (or the caller's ``plane_names``)."""
+        return self.name or plane_label(self.index, self.n_planes, self.y_mm)
 
     def to_dict(self) -> dict:
         return {"index": self.index, "y_mm": self.y_mm, "status": self.status, "messages": list(self.messages),
@@ -719,6 +720,7 @@ def calibrate_preset_stereo(
     camera_ids: dict | None = None,
     validate: bool = True,
     progress: Progress | None = None,
+    plane_names: Sequence[str] | None = None,
 ) -> PresetCalibrationResult:
     """Detect, index and check the dots of every plane pair and build the lookup.
 
@@ -730,6 +732,9 @@ def calibrate_preset_stereo(
         strict: refuse the calibration when any plane is refused.
         sources_*: file names for the messages and the provenance.
         validate: run the leave-one-plane-out validation (stored in ``meta["validation"]``).
+        plane_names: how the messages name each plane; default "plane N of M (y = ... mm)" with
+            N = 1-based input position (the wizard passes its own numbers when only some planes
+            were captured). JSON reports identify planes by the 0-based input ``index``.
     Raises:
         InputError: unequal counts, sizes; CalibrationError: by the plane rules (``PLANE_RULES``).
     """
@@ -748,6 +753,10 @@ def calibrate_preset_stereo(
         raise CalibrationError(f"Only {nl} plane(s) given; the preset stereo calibration needs at least 2 (41 recommended).")
     src_l = list(sources_left) if sources_left else ["left image"] * nl
     src_r = list(sources_right) if sources_right else ["right image"] * nl
+    ys = [float(y) for y in planes_y_mm]
+    names = list(plane_names) if plane_names is not None else [plane_label(i, nl, ys[i]) for i in range(nl)]
+    if len(names) != nl:
+        raise InputError(f"{len(names)} plane names for {nl} planes.")
     size = None
     for imgs, srcs in ((left_images, src_l), (right_images, src_r)):
         for i, (img, s) in enumerate(zip(imgs, srcs)):
@@ -755,13 +764,11 @@ def calibrate_preset_stereo(
             if size is None:
                 size = (w, h)
             elif (w, h) != size:
-                raise InputError(f"{plane_label(i, nl, float(planes_y_mm[i]))}, {s} is {w}x{h} px but the first "
-                                 f"image is {size[0]}x{size[1]} px; all images must come from the same cameras at "
-                                 "the same resolution.")
-    ys = [float(y) for y in planes_y_mm]
+                raise InputError(f"{names[i]}, {s} is {w}x{h} px but the first image is {size[0]}x{size[1]} px; "
+                                 "all images must come from the same cameras at the same resolution.")
     det_l, det_r, reports = [], [], []
     for i in range(nl):
-        name = plane_label(i, nl, ys[i])
+        name = names[i]
         report(progress, 0.8 * i / nl, f"{name}: detecting dots")
         dl = detect_plane(left_images[i], target, params, what=f"{name}, {src_l[i]}")
         dr = detect_plane(right_images[i], target, params, what=f"{name}, {src_r[i]}")
@@ -769,7 +776,7 @@ def calibrate_preset_stereo(
         det_r.append(dr)
         status = "refused" if not (dl.usable and dr.usable) else ("partial" if "partial" in dl.flags + dr.flags else "used")
         reports.append(PlaneReport(i, ys[i], status, dl.summary(), dr.summary(), dl.messages + dr.messages,
-                                   src_l[i], src_r[i], nl))
+                                   src_l[i], src_r[i], nl, names[i]))
     report(progress, 0.82, "checking the plane sequence")
     for side, dets, srcs in (("left", det_l, src_l), ("right", det_r, src_r)):
         usable = [i for i in range(nl) if reports[i].status != "refused"]
@@ -826,24 +833,25 @@ def calibrate_preset_stereo(
 
 
 def _explain_refusal(r: PlaneReport, det_left: Any, det_right: Any) -> None:
-    """Make a refused plane's messages agree with the decision.
+    """Make a refused plane's messages (and its per-image summaries) agree with the decision."""
+    sequence = any("off the neighbouring planes" in m for m in r.messages)
+    r.messages[:] = refusal_messages(r.messages, det_left, det_right, sequence)
+    for side in (r.left, r.right):
+        if isinstance(side.get("messages"), list):
+            side["messages"] = refusal_messages(side["messages"], det_left, det_right, sequence)
 
-    The detection of one image may call it "partial ... (used where dots were found)" while
-    the other image (or the plane-sequence check) refused the whole plane; such a message is
-    rewritten to say that its dots are not used, and why (in ``messages`` and in the
-    per-image summaries ``left`` / ``right``).
+
+def refusal_messages(messages: Sequence[str], det_left: Any, det_right: Any, sequence_check: bool = False) -> list[str]:
+    """Messages of a REFUSED plane, reworded so that none says its dots are used.
+
+    One image's detection may call it "partial ... (used where dots were found)" while the
+    other image (or the plane-sequence check, ``sequence_check``) refused the whole plane; that
+    message then says the dots are not used, and why. Other messages are unchanged.
     """
     causes = [f"the problem with the {side} image" for side, d in (("left", det_left), ("right", det_right))
               if not d.usable]
-    if any("off the neighbouring planes" in m for m in r.messages):
+    if sequence_check:
         causes.append("the plane-sequence check")
     because = " and ".join(causes) or "another check"
-
-    def fix(m: str) -> str:
-        return m.replace(" (used where dots were found).",
-                         f"; not used: the whole plane is refused because of {because}.")
-
-    r.messages[:] = [fix(m) for m in r.messages]
-    for side in (r.left, r.right):
-        if isinstance(side.get("messages"), list):
-            side["messages"] = [fix(m) for m in side["messages"]]
+    return [m.replace(" (used where dots were found).", f"; not used: the whole plane is refused because of {because}.")
+            for m in messages]

@@ -269,6 +269,31 @@ def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, env, cell
         assert np.allclose(actor.prop.color.float_rgb, tuple(int(REPAIRED_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)),
                            atol=0.01)
         assert "lost points repaired" in page.live_summary() and "simulator nominal" in page.live_summary()
+        ctx.source_changed.emit("sim:concave")           # another source: the pass is finished, not mixed
+        assert not page._live and "Live pass ended: the source changed" in page.status.text()
+        qtbot.waitUntil(lambda: not page._busy and not page._pending, timeout=30000)
+        assert page.model.n_rows == len(frames)
+    finally:
+        page.shutdown()
+        workers.stop_all_tasks()
+        page.scene.close()
+
+
+def test_surface_starts_a_live_pass_on_measured_frames(qtbot, env, cell):
+    from app.inspect.modes.surface import SurfacePage
+
+    sc, frames = cell
+    ctx = AppContext()
+    page = SurfacePage(ctx)
+    qtbot.addWidget(page)
+    page.show()
+    qtbot.waitExposed(page)
+    try:
+        assert page.source_box.currentIndex() == 0 and not page._live
+        for f in frames[:3]:
+            ctx.frame_arrived.emit(_without_truth(f))
+        assert page._live and page.source_box.currentIndex() == 1
+        qtbot.waitUntil(lambda: page.model is not None and page.model.n_rows >= 1 and not page._busy, timeout=30000)
     finally:
         page.shutdown()
         workers.stop_all_tasks()

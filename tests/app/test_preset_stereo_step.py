@@ -8,6 +8,8 @@ import pytest
 
 from app.context import AppContext
 from app.workers import live_tasks, stop_all_tasks
+from PySide6.QtCore import Qt
+
 from core.calib.preset_stereo import PresetStereoCalibration
 
 pytestmark = pytest.mark.gl
@@ -52,11 +54,16 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     page.step_spin.setValue(4.0)
     page.count_spin.setValue(6)            # y = -10, -6, ..., +10
     assert page.planes_y == [-10.0, -6.0, -2.0, 2.0, 6.0, 10.0]
-    assert "step 0 of 5" in page.stage_label.text()
+    # one numbering: the stage line, the list and the messages all say "plane N of 6" (1-based)
+    assert "plane 1 of 6" in page.stage_label.text() and "step 0" not in page.stage_label.text()
+    assert page.plane_list.item(0).text().split()[0] == "\u25b61"
+    assert not page.solve_btn.isEnabled()          # nothing captured: nothing to solve
     page.capture_current()                 # plane 1
     wait_idle(qtbot, page)
     assert page.plane_states()[0] == "ok" and page.current == 1
-    assert "step 1 of 5" in page.stage_label.text()
+    assert "y = -6.00 mm: plane 2 of 6" in page.stage_label.text()
+    assert page.plane_list.item(1).text().split()[:2] == ["\u25b62", "-6.00"]
+    assert not page.solve_btn.isEnabled()          # 1 usable plane: still not enough
     # the detected dots and their indices are drawn over both images
     ov = page.left_view.overlays()
     kinds = {type(o).__name__ for o in ov}
@@ -70,8 +77,30 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     states = page.plane_states()
     assert states[2] == "refused" and states.count("ok") == 5
     assert page.plane_list.item(2).data(0x0100) == "refused"
+    assert page.solve_btn.isEnabled()
     page.plane_list.setCurrentRow(2)
     assert "red origin" in page.plane_msg.text()
+    assert page.plane_msg.text().startswith("Plane 3 of 6 (y = -2.00 mm): REFUSED")
+    assert "plane 3 of 6" in page.plane_list.item(2).toolTip()
+    # the list is never clipped: short reasons that fit its smallest width, no horizontal scrolling
+    fm = page.plane_list.fontMetrics()
+    width = page.plane_list.minimumWidth() - page.plane_list.verticalScrollBar().sizeHint().width() - 8
+    for i in range(page.plane_list.count()):
+        assert fm.horizontalAdvance(page.plane_list.item(i).text()) < width, page.plane_list.item(i).text()
+    assert "red origin not found" in page.plane_list.item(2).text()
+    assert page.plane_list.horizontalScrollBarPolicy() == Qt.ScrollBarPolicy.ScrollBarAlwaysOff
+    # a plane refused in one image but partial in the other never says its dots are used
+    page._scene.origin_hidden_planes = ()
+    dl, dr = page.slots[2]["det"]
+    half = page.slots[3]["left"].copy()
+    half[:, :250] = 60
+    from core.calib.dots import detect_plane
+    dp = detect_plane(half, page.target, what="plane 3 of 6 (y = -2.00 mm), left image")
+    assert dp.status == "partial"
+    page.slots[2]["det"] = (dp, dr)
+    page._show_plane(2)
+    assert "used where dots were found" not in page.plane_msg.text() and "not used" in page.plane_msg.text()
+    page.slots[2]["det"] = (dl, dr)
     page.sim_scene().origin_hidden_planes = ()
     page.retake_selected()
     wait_idle(qtbot, page)
@@ -83,6 +112,16 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     assert sim["mean_abs_error_mm"] <= 0.02 and sim["max_relative_error_pct"] < 0.6
     assert "leave-one-plane-out" in page.result_label.text() and "Simulated test points" in page.result_label.text()
     assert {"calibrated dots", "test points"} <= set(page.scene3d.names())
+    # 3-D: axes with mm labels, the plane-y scale bar and a legend naming the volume and the test points
+    pl = page.scene3d.plotter
+    axes = pl.renderer.cube_axes_actor
+    assert axes is not None and axes.GetXTitle() == "x (mm)" and axes.GetZTitle() == "z (mm)"
+    assert "plane y (mm)" in pl.scalar_bars.keys()
+    legend = pl.legend
+    assert legend is not None
+    texts = [legend.GetEntryString(i) for i in range(legend.GetNumberOfEntries())]
+    assert any("calibrated volume" in t for t in texts) and any("test points" in t for t in texts), texts
+    assert "mm" in page.view3d_note.text()
     page.scene3d.render_now()
     qtbot.wait(100)
     page.grab().save("/tmp/preset_stereo_page.png")

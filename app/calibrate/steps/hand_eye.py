@@ -41,7 +41,7 @@ POSE_SOURCES = ("Simulated controller", "Robot controller (serial)", "Typed in",
 POSE_SOURCE_TEXT = ("the simulated robot controller (POSE? over the pose protocol)",
                     "the robot controller over the serial pose protocol (POSE?)", "the pose typed in below",
                     "the robot pose in the live frame's metadata")
-LEFT_W, RIGHT_W = 330, 350  #: side panel widths (px); the centre (image / 3-D / laser) gets the rest
+LEFT_W, RIGHT_W = 345, 340  #: side panel widths (px); the centre (image / 3-D / laser) gets the rest
 TRAVEL_DIRS = {"tool +X": (1.0, 0.0, 0.0), "tool -X": (-1.0, 0.0, 0.0), "tool +Y": (0.0, 1.0, 0.0), "tool -Y": (0.0, -1.0, 0.0)}
 DEFAULT_TARGET = "chessboard_9x6_7mm"
 
@@ -192,6 +192,7 @@ class HandEyePage(QWidget):
         ll.addWidget(settings)
 
         reqbox = QGroupBox("Requested poses")
+        self.request_box = reqbox
         rl = QVBoxLayout(reqbox)
         self.request_table = QTableWidget(0, 3)
         self.request_table.setHorizontalHeaderLabels(["#", "Move", "Status"])
@@ -289,7 +290,7 @@ class HandEyePage(QWidget):
         # Always room for the header and the six methods, whatever the text below says.
         rowh = self.results_table.fontMetrics().height() + 10
         self.results_table.verticalHeader().setDefaultSectionSize(rowh)
-        self.results_table.setFixedHeight(7 * rowh + 8)
+        self.results_table.setFixedHeight(6 * rowh + self.results_table.horizontalHeader().sizeHint().height() + 6)
         rr.addWidget(self.results_table)
         self.result_label = QLabel()
         self.result_label.setWordWrap(True)
@@ -418,6 +419,7 @@ class HandEyePage(QWidget):
 
     def _fill_requests(self) -> None:
         """The table lists the requested moves, or (after an import) the imported images."""
+        self.request_box.setTitle("Requested poses" if self.imported_from is None else "Imported poses")
         if self.imported_from is not None:
             self.request_table.setHorizontalHeaderLabels(["#", "Image", "Status"])
             self.request_table.setRowCount(len(self.captures))
@@ -776,7 +778,7 @@ class HandEyePage(QWidget):
             i = idx[0]
             if i < len(self.result.residuals.per_view_rms_px):
                 # One line: two labels at fixed image offsets overlap once the image is scaled down.
-                label += f", reprojection {self.result.residuals.per_view_rms_px[i]:.2f} px RMS"
+                label += f", {self.result.residuals.per_view_rms_px[i]:.2f} px RMS reprojection"
                 colour = "#ffcc00"
         ov.append(Text(10, 10, label, colour, 12))
         self.image_view.set_overlays(ov)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt
-from PySide6.QtGui import QBrush, QColor
+from PySide6.QtGui import QBrush, QColor, QFont
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
                                QListWidget, QListWidgetItem, QProgressBar, QPushButton, QSpinBox, QSplitter,
                                QVBoxLayout, QWidget)
@@ -31,42 +31,57 @@ STATUS_COLOURS = {"used": "#2e7d32", "ok": "#2e7d32", "partial": "#ef8f00", "ref
 
 
 # ============================================================== worker functions (no Qt)
-def detect_pair(left: np.ndarray, right: np.ndarray, target: Any, what: str):
-    """Detect and index both images of one plane."""
+def detect_pair(left: np.ndarray, right: np.ndarray, target: Any, what: str,
+                names: tuple[str, str] = ("left image", "right image")):
+    """Detect and index both images of one plane; ``what`` names the plane ("plane N of M (y = ...)"),
+    ``names`` the two images (file names for folders) in the messages."""
     from core.calib.dots import detect_plane
 
-    return (detect_plane(left, target, what=f"{what}, left"), detect_plane(right, target, what=f"{what}, right"))
+    return (detect_plane(left, target, what=f"{what}, {names[0]}"), detect_plane(right, target, what=f"{what}, {names[1]}"))
 
 
 def capture_sim(scene: Any, planes: list[int], target: Any, progress=None) -> list:
-    """Render and detect the given planes of the simulated stage: [(plane, frame, det_l, det_r)]."""
+    """Render and detect the given planes (0-based) of the simulated stage: [(plane, frame, det_l, det_r)]."""
+    from core.calib.preset_stereo import plane_label
     from core.progress import report
 
+    ys = scene.planes_y_mm
     out = []
     for k, p in enumerate(planes):
-        report(progress, k / max(len(planes), 1), f"plane {p + 1}: grabbing and detecting")
+        name = plane_label(p, len(ys), float(ys[p]))
+        report(progress, k / max(len(planes), 1), f"{name}: grabbing and detecting")
         f = scene.render_plane(p)
-        dl, dr = detect_pair(f.image, f.right, target, f"plane {p + 1}")
+        dl, dr = detect_pair(f.image, f.right, target, name)
         out.append((p, f, dl, dr))
     return out
 
 
 def detect_many(items: list, target: Any, progress=None) -> list:
-    """[(plane, left, right)] -> [(plane, None, det_l, det_r)] (folder images)."""
+    """[(plane, left, right, name, (left file, right file))] -> [(plane, None, det_l, det_r)] (folder images)."""
     from core.progress import report
 
     out = []
-    for k, (p, left, right) in enumerate(items):
-        report(progress, k / max(len(items), 1), f"plane {p + 1}: detecting")
-        out.append((p, None) + detect_pair(left, right, target, f"plane {p + 1}"))
+    for k, (p, left, right, name, files) in enumerate(items):
+        report(progress, k / max(len(items), 1), f"{name}: detecting")
+        out.append((p, None) + detect_pair(left, right, target, name, files))
     return out
 
 
-def solve(lefts: list, rights: list, ys: list, target: Any, scene: Any = None, progress=None) -> dict:
-    """Build the lookup; with a simulated scene also reconstruct its ground-truth test points."""
+#: Short reasons for the plane list (the full sentences are in the tooltip and under the images).
+FLAG_TEXT = {"origin_missing": "red origin not found", "origin_ambiguous": "two red dots",
+             "no_dots": "no dots found", "greyscale": "greyscale image", "grid_inconsistent": "grid does not fit",
+             "index_out_of_target": "indices outside the target", "low_coverage": "grid hidden"}
+#: Planes Solve needs at least (usable ones); 41 are recommended.
+MIN_PLANES = 2
+
+
+def solve(lefts: list, rights: list, ys: list, target: Any, scene: Any = None, names: list | None = None,
+          progress=None) -> dict:
+    """Build the lookup; with a simulated scene also reconstruct its ground-truth test points.
+    ``names``: the page's plane names ("plane N of M ...") for the messages."""
     from core.calib.preset_stereo import calibrate_preset_stereo, error_summary
 
-    res = calibrate_preset_stereo(lefts, rights, ys, target, progress=progress)
+    res = calibrate_preset_stereo(lefts, rights, ys, target, progress=progress, plane_names=names)
     out = {"result": res, "test_xyz": None, "test_truth": None, "sim": None}
     cal = res.calibration
     if scene is not None:
@@ -126,6 +141,7 @@ class PresetStereoPage(QWidget):
         form.addRow("Planes", self.count_spin)
         self.stage_label = QLabel()
         self.stage_label.setObjectName("stageLabel")
+        self.stage_label.setWordWrap(True)
         form.addRow("Stage", self.stage_label)
         top.addWidget(grp)
 
@@ -145,6 +161,7 @@ class PresetStereoPage(QWidget):
         self.print_btn = QPushButton("Printable target (PDF)...")
         self.print_btn.clicked.connect(self._print_target)
         self.solve_btn = QPushButton("Solve")
+        self.solve_btn.setEnabled(False)
         self.solve_btn.clicked.connect(self.solve)
         self.save_btn = QPushButton("Save")
         self.save_btn.setEnabled(False)
@@ -158,7 +175,15 @@ class PresetStereoPage(QWidget):
         top.addLayout(btns)
 
         self.plane_list = QListWidget()
-        self.plane_list.setMinimumWidth(330)
+        self.plane_list.setObjectName("planeList")
+        self.plane_list.setMinimumWidth(380)
+        self.plane_list.setTextElideMode(Qt.TextElideMode.ElideRight)   # never clipped mid-word
+        self.plane_list.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.plane_list.setUniformItemSizes(True)
+        f = self.plane_list.font()
+        f.setStyleHint(QFont.StyleHint.Monospace)
+        f.setFamily("DejaVu Sans Mono")
+        self.plane_list.setFont(f)
         self.plane_list.currentRowChanged.connect(self._show_plane)
         top.addWidget(self.plane_list, 1)
 
@@ -169,16 +194,24 @@ class PresetStereoPage(QWidget):
         split.addWidget(self.right_view)
         split.setChildrenCollapsible(False)
         self.scene3d = None
+        holder = QWidget()
+        hl = QVBoxLayout(holder)
+        hl.setContentsMargins(0, 0, 0, 0)
+        self.view3d_note = QLabel("3-D: calibrated volume and test points appear after Solve.")
+        self.view3d_note.setObjectName("view3dNote")
+        self.view3d_note.setWordWrap(True)
         try:
             from widgets.scene3d import Scene3D
 
             self.scene3d = Scene3D()
             self.scene3d.setMinimumWidth(380)
-            split.addWidget(self.scene3d)
+            hl.addWidget(self.scene3d, 1)
         except Exception as exc:  # noqa: BLE001 - no OpenGL: the page still works without 3-D
             lab = QLabel(f"3-D view unavailable: {exc}")
             lab.setWordWrap(True)
-            split.addWidget(lab)
+            hl.addWidget(lab, 1)
+        hl.addWidget(self.view3d_note)
+        split.addWidget(holder)
         root.addWidget(split, 1)
 
         self.plane_msg = QLabel()
@@ -205,14 +238,21 @@ class PresetStereoPage(QWidget):
         return [round(self.first_spin.value() + i * self.step_spin.value(), 6) for i in range(self.count_spin.value())]
 
     def _reset_slots(self, *_: Any) -> None:
-        self.slots = [{"y": y, "left": None, "right": None, "det": None, "frame": None, "stage_from": None}
-                      for y in self.planes_y]
+        self.slots = [{"y": y, "left": None, "right": None, "det": None, "frame": None, "stage_from": None,
+                       "solve": None} for y in self.planes_y]
         self._scene = None
         self.current = 0
         self.solution = None
         self.save_btn.setEnabled(False)
         self._refresh_list()
         self._update_stage()
+        self._update_buttons()
+
+    def plane_name(self, i: int) -> str:
+        """"plane N of M (y = ...)": the one numbering of the list, the stage line and the messages."""
+        from core.calib.preset_stereo import plane_label
+
+        return plane_label(i, len(self.slots), self.slots[i]["y"])
 
     def sim_scene(self):
         from core.sim.dot_planes import DotPlanesScene
@@ -223,28 +263,52 @@ class PresetStereoPage(QWidget):
         return self._scene
 
     def _status_of(self, slot: dict) -> tuple[str, str]:
+        """(state, short reason) of a plane for the list: empty / ok / partial / refused."""
         if slot["det"] is None:
             return "empty", "not captured"
         dl, dr = slot["det"]
         if not (dl.usable and dr.usable):
-            why = [m for m in dl.messages + dr.messages][:1]
-            return "refused", (why[0].split(": ", 1)[-1] if why else "refused")
+            why = {side: (FLAG_TEXT.get(d.flags[-1], d.flags[-1]) if d.flags else "refused")
+                   for side, d in (("L", dl), ("R", dr)) if not d.usable}
+            if len(why) == 2 and why["L"] == why["R"]:
+                return "refused", why["L"]
+            return "refused", ", ".join(f"{k}: {v}" for k, v in why.items())
+        if slot.get("solve") is not None and slot["solve"]["status"] == "refused":
+            return "refused", "off the neighbouring planes"
         if dl.status == "partial" or dr.status == "partial":
-            return "partial", f"partial: {dl.coverage:.0%} / {dr.coverage:.0%} of the grid"
+            return "partial", f"{dl.coverage:.0%} / {dr.coverage:.0%} of the grid"
         return "ok", f"{dl.n_indexed} / {dr.n_indexed} dots"
+
+    def plane_messages(self, i: int) -> list[str]:
+        """The full messages of plane ``i`` (0-based), worded to agree with its state."""
+        s = self.slots[i]
+        if s["det"] is None:
+            return []
+        if s.get("solve") is not None:
+            return list(s["solve"]["messages"])
+        dl, dr = s["det"]
+        msgs = dl.messages + dr.messages
+        if not (dl.usable and dr.usable):
+            from core.calib.preset_stereo import refusal_messages
+
+            msgs = refusal_messages(msgs, dl, dr)
+        return msgs
 
     def _refresh_list(self) -> None:
         row = self.plane_list.currentRow()
         self.plane_list.blockSignals(True)
         self.plane_list.clear()
+        width = len(str(len(self.slots)))
         for i, s in enumerate(self.slots):
             st, text = self._status_of(s)
-            mark = "\u25b6 " if i == self.current else "   "
-            item = QListWidgetItem(f"{mark}{i + 1:3d}  y = {s['y']:+7.2f} mm   {st.upper():8s} {text}")
+            mark = "\u25b6" if i == self.current else " "
+            item = QListWidgetItem(f"{mark}{i + 1:{width}d}  {s['y']:+7.2f} mm  {st.upper():7s}  {text}")
             item.setForeground(QBrush(QColor(STATUS_COLOURS[st])))
             item.setData(Qt.ItemDataRole.UserRole, st)
+            tip = f"{self.plane_name(i)}: {st}"
             if s["det"] is not None:
-                item.setToolTip("\n".join(s["det"][0].messages + s["det"][1].messages) or "ok")
+                tip += "\n" + ("\n".join(self.plane_messages(i)) or "all dots found")
+            item.setToolTip(tip)
             self.plane_list.addItem(item)
         self.plane_list.blockSignals(False)
         if 0 <= row < len(self.slots):
@@ -258,10 +322,11 @@ class PresetStereoPage(QWidget):
             self.stage_label.setText("all planes captured")
             return
         y = self.slots[self.current]["y"]
+        n = len(self.slots)
         if reported is not None:
-            self.stage_label.setText(f"y = {reported:+.2f} mm (reported by the controller) -> plane {self.current + 1}")
+            self.stage_label.setText(f"y = {reported:+.2f} mm (reported by the controller) -> plane {self.current + 1} of {n}")
         else:
-            self.stage_label.setText(f"y = {y:+.2f} mm (step {self.current} of {len(self.slots) - 1}, from the step count)")
+            self.stage_label.setText(f"y = {y:+.2f} mm: plane {self.current + 1} of {n} (from the step count)")
 
     def _on_source_mode(self, mode: str) -> None:
         self.capture_all_btn.setEnabled(mode == SRC_SIM)
@@ -291,6 +356,20 @@ class PresetStereoPage(QWidget):
         self.cancel_btn.setEnabled(busy)
         if not busy:
             self._on_source_mode(self.source_box.currentText())
+            self._update_buttons()
+
+    def usable_planes(self) -> list[int]:
+        """0-based indices of the captured planes that are not refused."""
+        return [i for i, st in enumerate(self.plane_states()) if st in ("ok", "partial")]
+
+    def _update_buttons(self) -> None:
+        """Solve only with enough usable planes (and not while a task runs)."""
+        n = len(self.usable_planes())
+        busy = self._task is not None and self._task.running
+        self.solve_btn.setEnabled(n >= MIN_PLANES and not busy)
+        self.solve_btn.setToolTip(f"Build the lookup from the {n} usable planes" if n >= MIN_PLANES else
+                                  f"Capture at least {MIN_PLANES} usable planes first ({n} so far; "
+                                  f"{len(self.slots)} configured, 41 recommended)")
 
     def _run(self, fn, *args, on_done, what: str) -> None:
         if self._task is not None and self._task.running:
@@ -324,9 +403,11 @@ class PresetStereoPage(QWidget):
             if frame is not None:
                 s["left"], s["right"], s["frame"] = frame.image, frame.right, frame
             s["det"] = (dl, dr)
+            s["solve"] = None
             s["stage_from"] = (reported or {}).get(p, "step count")
         self._advance()
         self._refresh_list()
+        self._update_buttons()
         last = items[-1][0] if items else 0
         self.plane_list.setCurrentRow(last)
         self._show_plane(last)
@@ -349,7 +430,7 @@ class PresetStereoPage(QWidget):
         mode = self.source_box.currentText()
         if mode == SRC_SIM:
             self._run(capture_sim, self.sim_scene(), [self.current], self.target, on_done=self._store,
-                      what=f"Grabbing plane {self.current + 1}...")
+                      what=f"Grabbing {self.plane_name(self.current)}...")
         elif mode == SRC_LIVE:
             f = self._live_frame
             if f is None:
@@ -364,12 +445,13 @@ class PresetStereoPage(QWidget):
                                         "move the stage to a plane position.")
                     return
             frame = f
+            name = self.plane_name(p)
 
             def work(progress=None):
-                return [(p, frame) + detect_pair(frame.image, frame.right, self.target, f"plane {p + 1}")]
+                return [(p, frame) + detect_pair(frame.image, frame.right, self.target, name)]
 
             src = "controller" if reported is not None else "step count"
-            self._run(work, on_done=lambda r: self._store(r, {p: src}), what=f"Detecting plane {p + 1}...")
+            self._run(work, on_done=lambda r: self._store(r, {p: src}), what=f"Detecting {name}...")
 
     def capture_all(self) -> None:
         """Simulator: capture every plane not captured yet (one worker, with progress)."""
@@ -386,9 +468,11 @@ class PresetStereoPage(QWidget):
             self.status.setText("Select a plane in the list first.")
             return
         self.slots[row]["det"] = None
+        self.slots[row]["solve"] = None
         self.current = row
         self._update_stage()
         self._refresh_list()
+        self._update_buttons()
         if self.source_box.currentText() == SRC_FOLDERS:
             self.status.setText("Re-take from folders: load the folders again.")
             return
@@ -414,11 +498,12 @@ class PresetStereoPage(QWidget):
                                      "image per plane (paired by sorted name).")
             if len(fl) != len(self.slots):
                 self.count_spin.setValue(len(fl))  # resets the slots
-            items = [(i, read_image(a), read_image(b)) for i, (a, b) in enumerate(zip(fl, fr))]
+            items = [(i, read_image(a), read_image(b), self.plane_name(i), (str(a), str(b)))
+                     for i, (a, b) in enumerate(zip(fl, fr))]
         except WeldscopeError as exc:
             self.status.setText(f"<span style='color:#c62828'>{exc}</span>")
             return False
-        for (i, a, b) in items:
+        for (i, a, b, _, _) in items:
             self.slots[i]["left"], self.slots[i]["right"] = a, b
         self._run(detect_many, items, self.target, on_done=self._store, what=f"Detecting {len(items)} planes...")
         return True
@@ -436,9 +521,13 @@ class PresetStereoPage(QWidget):
             view.set_image(img)
             view.set_overlays(self._overlays(s["det"][k]) if s["det"] else [])
         st, text = self._status_of(s)
-        msgs = (s["det"][0].messages + s["det"][1].messages) if s["det"] else []
+        decision = {"empty": "not captured", "ok": "OK, used", "partial": "PARTIAL, used where its dots were found",
+                    "refused": "REFUSED, left out (re-take it)"}[st]
+        name = self.plane_name(row)
+        msgs = [m[len(name) + 2:] if m.startswith(name + ", ") else m for m in self.plane_messages(row)]
+        msgs = [m[:1].upper() + m[1:] for m in msgs]   # "Left image: ..." (the plane is named once, first)
         src = f" Stage position from the {s['stage_from']}." if s["stage_from"] else ""
-        self.plane_msg.setText(f"Plane {row + 1}, y = {s['y']:+.2f} mm: {st}. " + " ".join(msgs) + src)
+        self.plane_msg.setText(" ".join([f"{name[0].upper()}{name[1:]}: {decision}."] + msgs) + src)
 
     @staticmethod
     def _overlays(det) -> list:
@@ -475,14 +564,16 @@ class PresetStereoPage(QWidget):
     # ---------------------------------------------------------------- solve / save
     def solve(self) -> None:
         captured = [i for i, s in enumerate(self.slots) if s["left"] is not None and s["det"] is not None]
-        if len(captured) < 2:
-            self.status.setText("Capture at least 2 planes (41 recommended) before solving.")
+        if len(self.usable_planes()) < MIN_PLANES:
+            self.status.setText(f"Capture at least {MIN_PLANES} usable planes (41 recommended) before solving.")
             return
         lefts = [self.slots[i]["left"] for i in captured]
         rights = [self.slots[i]["right"] for i in captured]
         ys = [self.slots[i]["y"] for i in captured]
         scene = self._scene if self.source_box.currentText() == SRC_SIM else None
-        self._run(solve, lefts, rights, ys, self.target, scene, on_done=self._on_solved,
+        names = [self.plane_name(i) for i in captured]
+        self._run(solve, lefts, rights, ys, self.target, scene, names,
+                  on_done=lambda sol: self._on_solved({**sol, "captured": captured}),
                   what=f"Solving with {len(captured)} planes...")
 
     def _on_solved(self, sol: dict) -> None:
@@ -490,8 +581,14 @@ class PresetStereoPage(QWidget):
         res = sol["result"]
         cal = res.calibration
         v = res.validation
+        captured = sol.get("captured") or list(range(len(res.planes)))
+        for r in res.planes:   # the solve's decision (incl. the plane-sequence check) per captured plane
+            if r.index < len(captured) and captured[r.index] < len(self.slots):
+                self.slots[captured[r.index]]["solve"] = {"status": r.status, "messages": list(r.messages)}
+        refused = [captured[i] + 1 for i in res.refused if i < len(captured)]
         lines = [f"Lookup built from {cal.n_planes} planes (y {cal.planes_y_mm[0]:+.2f} .. {cal.planes_y_mm[-1]:+.2f} mm)"
-                 + (f"; refused planes: {[p + 1 for p in res.refused]}" if res.refused else "") + "."]
+                 + (f"; refused: plane{'s' if len(refused) > 1 else ''} {', '.join(map(str, refused))} "
+                    f"of {len(self.slots)}" if refused else "") + "."]
         if v.get("n_points"):
             lines.append(f"Validation, leave-one-plane-out ({v['n_reconstructed']} dots): mean {v['mean_abs_error_mm']:.4f} mm, "
                          f"max {v['max_abs_error_mm']:.4f} mm, max relative length error {v['max_relative_error_pct']:.3f} % "
@@ -506,27 +603,54 @@ class PresetStereoPage(QWidget):
         self._refresh_list()
         self._show_3d(sol)
 
+    #: 3-D colours: calibrated volume outline, test points (the dots are coloured by plane y).
+    VOLUME_COLOUR, TEST_COLOUR = "#e0e0e0", "#ff3030"
+
     def _show_3d(self, sol: dict) -> None:
+        """Calibrated dots (coloured by plane y, with a scale bar), the calibrated volume's outline,
+        the reconstructed test points, axes with mm labels and a legend."""
         if self.scene3d is None:
             return
         cal = sol["result"].calibration
         dots = cal.dots_world()
         if len(dots) > 6000:
             dots = dots[np.linspace(0, len(dots) - 1, 6000).astype(int)]
-        self.scene3d.set_points("calibrated dots", dots, scalars=dots[:, 1], point_size=3, cmap="viridis")
+        bar = {"title": "plane y (mm)", "color": "#c9d2da", "n_labels": 3, "fmt": "%.1f", "vertical": True,
+               "position_x": 0.86, "position_y": 0.06, "width": 0.05, "height": 0.32,
+               "title_font_size": 11, "label_font_size": 10}
+        self.scene3d.set_points("calibrated dots", dots, scalars=dots[:, 1], point_size=3, cmap="viridis",
+                                show_scalar_bar=True, scalar_bar_args=bar)
         est = sol["test_xyz"]
+        n_test = 0
         if est is not None:
             ok = np.all(np.isfinite(est), axis=1)
-            self.scene3d.set_points("test points", est[ok], color="#ff3030", point_size=4)
+            n_test = int(ok.sum())
+            self.scene3d.set_points("test points", est[ok], color=self.TEST_COLOUR, point_size=4)
         lo, hi = dots.min(axis=0), dots.max(axis=0)
+        p = self.scene3d.plotter
         try:
             import pyvista as pv
 
             box = pv.Box(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])).outline()
-            self.scene3d.set_mesh("volume", box, color="#e0e0e0", line_width=1)
-        except Exception:  # noqa: BLE001 - the outline is decoration
+            self.scene3d.set_mesh("volume", box, color=self.VOLUME_COLOUR, line_width=1)
+            # axes with mm labels around the calibrated volume (bounds rounded out to even mm, so the
+            # three labels per axis are whole millimetres and the middle one is never "-0")
+            blo, bhi = 2 * np.floor(lo / 2), 2 * np.ceil(hi / 2)
+            p.show_bounds(bounds=(blo[0], bhi[0], blo[1], bhi[1], blo[2], bhi[2]), xtitle="x (mm)", ytitle="y (mm)",
+                          ztitle="z (mm)", n_xlabels=3, n_ylabels=3, n_zlabels=3, fmt="%.0f", color="#c9d2da",
+                          font_size=9, location="outer", ticks="outside", grid=False, render=False)
+            p.add_legend(labels=[(f"calibrated volume ({cal.n_planes} planes)", self.VOLUME_COLOUR),
+                                 (f"test points ({n_test})", self.TEST_COLOUR)],
+                         bcolor="#1b2026", border=False, size=(0.4, 0.09), loc="upper left", face="rectangle",
+                         background_opacity=0.6)
+        except Exception:  # noqa: BLE001 - decoration only; the points are shown anyway
             pass
-        self.scene3d.set_view((lo[0] - 60, hi[1] + 90, hi[2] + 40), (lo + hi) / 2, (0, 0, 1))
+        self.view3d_note.setText(
+            f"3-D (world frame, mm): outline = calibrated volume {hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} x "
+            f"{hi[2] - lo[2]:.0f} mm (x, y, z); dots coloured by plane y; red = {n_test} reconstructed test points.")
+        # the volume a little below the centre of the view, leaving the top for the legend
+        focus = (lo + hi) / 2 + np.array([0.0, 0.0, 0.12 * (hi[2] - lo[2])])
+        self.scene3d.set_view((lo[0] - 75, hi[1] + 110, hi[2] + 50), focus, (0, 0, 1))
 
     def default_path(self) -> Path:
         return Path(self.context.data_dir) / "calibrations" / "preset_stereo.json"

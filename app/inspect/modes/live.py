@@ -326,12 +326,6 @@ class LiveMode(QWidget):
     def _overlays(self, frame: Any) -> list:
         meta = frame.meta or {}
         out: list = []
-        truth = meta.get("truth") or {}
-        v = truth.get("stripe_v_px")
-        if self.truth_box.isChecked() and v is not None:
-            v = np.asarray(v, float).reshape(-1)
-            xy = np.column_stack([np.arange(len(v), dtype=float), v])
-            out.append(Polyline(xy, color="#9900e676", width=1.5, dashed=True))
         prof = meta.get("profile")
         if isinstance(prof, dict) and prof.get("v_px") is not None:
             vm = np.asarray(prof["v_px"], float).reshape(-1)
@@ -341,6 +335,12 @@ class LiveMode(QWidget):
         uv = meta.get("overlay_uv_px")
         if uv is not None:
             out.append(Points(np.asarray(uv, float).reshape(-1, 2), color=MEASURED_STRIPE_COLOUR, size=3))
+        truth = meta.get("truth") or {}
+        v = truth.get("stripe_v_px")
+        if self.truth_box.isChecked() and v is not None:      # on top of the measured stripe
+            v = np.asarray(v, float).reshape(-1)
+            xy = np.column_stack([np.arange(len(v), dtype=float), v])
+            out.append(Polyline(xy, color="#dd00e676", width=1.5, dashed=True))
         label = f"#{frame.index}   t = {frame.t_s:.2f} s"
         if isinstance(prof, dict):
             label += "   orange: measured stripe"
@@ -369,7 +369,8 @@ class LiveMode(QWidget):
         pts = self.scan.points()
         tru = self.truth.points() if show_truth else np.zeros((0, 3))
         if len(tru):
-            self.scene.set_points("truth", tru, color=TRUTH_COLOUR, point_size=2)
+            # every 8th column, a little larger than the measured points: green dots on the measured line
+            self.scene.set_points("truth", tru, color=TRUTH_COLOUR, point_size=5)
         else:
             self.scene.remove("truth")
         if len(pts):

@@ -369,6 +369,8 @@ class SurfacePage(QWidget):
 
     def on_frame(self, frame: Any) -> None:
         """GUI thread: collect (without a runner) and start a live pass by itself on measured frames."""
+        if not self._fed_by_runner and self.isVisible():
+            self.pipeline.process(frame)             # no reader thread: measured here (once per frame)
         meta = frame.meta or {}
         if (self._auto_live and not self._live and not self._busy and self.model is None and self.isVisible()
                 and meta.get("profile") is not None):
