@@ -54,8 +54,10 @@ from core.errors import InputError
 FLAG_SATURATED = 1
 FLAG_WEAK = 2
 FLAG_DOUBLED = 4
+#: bit 8 is left free (the live pipeline's per-column "lost" flag, core.laser.live.FLAG_LOST)
+FLAG_EDGE = 16
 
-FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_WEAK: "weak", FLAG_DOUBLED: "doubled"}
+FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_WEAK: "weak", FLAG_DOUBLED: "doubled", FLAG_EDGE: "edge"}
 
 ORIENTATIONS = ("horizontal", "vertical", "auto")
 CHANNELS = ("auto", "grey", "blue", "green", "red")
@@ -82,6 +84,12 @@ class StripeParams:
         coarse_step: row decimation of the coarse band search.
         min_normal: per-column mode rejects points whose normal is closer than this cosine to
             the column direction (a line steeper than ~78 deg is not a per-column profile).
+        min_run_px: per-column mode keeps only points in continuous runs of at least this many
+            columns (a laser line is a continuous ridge; chessboard X-corners, specks and texture
+            give fragments of a few columns); 0 or 1 keeps every point.
+        edge_ratio: a point whose smoothed background 2.5 widths either side of the line differs
+            by more than this fraction of the line's contrast lies on an intensity step (a printed
+            black/white edge, a shadow border), which pulls the centre: flagged FLAG_EDGE.
     """
 
     sigma_px: float | None = None
@@ -95,6 +103,8 @@ class StripeParams:
     all_points: bool = False
     coarse_step: int = 4
     min_normal: float = 0.2
+    min_run_px: int = 12
+    edge_ratio: float = 0.25
 
     def validated(self) -> "StripeParams":
         if self.orientation not in ORIENTATIONS:
@@ -276,7 +286,7 @@ def _coarse_step(params: StripeParams, H: int) -> int:
     return max(1, min(int(params.coarse_step), max(1, H // 8)))
 
 
-def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> _Coarse:
+def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None, second: bool = True) -> _Coarse:
     """Per-column band search on a row-decimated image (see the module docstring)."""
     H, W = img.shape
     f = _coarse_step(params, H)
@@ -298,40 +308,45 @@ def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> _
     p1 = np.argmax(Rt, axis=1)
     cols = np.arange(W)
     c1 = Rt[cols, p1].astype(np.float32) / f
+    centre = (p1 * f + (f - 1) // 2).astype(np.int64)
+    if not second:
+        return _Coarse(centre, c1, np.full(W, -1, np.int64), np.zeros(W, np.float32))
     # second line: suppress the first band (the stripe's own width plus a margin), take the next max
     S = float(np.hypot(params.sigma_px or SIGMA_FIRST_PX, params.max_width_px))
     sup = int(np.ceil((3.0 * S + 2.0) / f)) + 1
     R2 = Rt.copy()
-    R2[cols[:, None], np.clip(p1[:, None] + np.arange(-sup, sup + 1)[None, :], 0, Hd - 1)] = 0
+    R2.reshape(-1)[(cols[:, None] * Hd + np.clip(p1[:, None] + np.arange(-sup, sup + 1)[None, :], 0, Hd - 1)).ravel()] = 0
     p2 = np.argmax(R2, axis=1)
     c2 = R2[cols, p2].astype(np.float32) / f
-    centre = (p1 * f + (f - 1) // 2).astype(np.int64)
     second = np.where(c2 > 0, p2 * f + (f - 1) // 2, -1).astype(np.int64)
     return _Coarse(centre, c1, second, c2)
 
 
 # =========================================================================== fine
-class _Columns:
-    """The image transposed (one row per image column, contiguous) and padded along the rows,
-    so that any window of image rows of every column is one contiguous slice."""
+class _Padded:
+    """The analysed image with replicated borders, read through sliding-window views.
 
-    def __init__(self, img: np.ndarray, pad: int) -> None:
+    Any window of image rows of any column (stage 1) and any (rows x columns) patch around a
+    pixel (stage 2) is one in-bounds slice of the padded image, gathered without a transpose of
+    the whole frame (the band is a few thousand pixels of a megapixel image)."""
+
+    def __init__(self, img: np.ndarray, pad_rows: int, pad_cols: int) -> None:
         self.H, self.W = img.shape
-        self.pad = pad
-        self.T = cv2.copyMakeBorder(cv2.transpose(img), 0, 0, pad, pad, cv2.BORDER_REPLICATE)
+        self.pr, self.pc = int(pad_rows), int(pad_cols)
+        self.P = cv2.copyMakeBorder(img, self.pr, self.pr, self.pc, self.pc, cv2.BORDER_REPLICATE)
 
     def windows(self, cols: np.ndarray, row0: np.ndarray, length: int) -> np.ndarray:
         """(len(cols), length) raw values of image rows row0 .. row0+length-1 in each column."""
-        V = np.lib.stride_tricks.sliding_window_view(self.T, length, axis=1)
-        start = np.clip(row0 + self.pad, 0, V.shape[1] - 1)
-        return V[cols, start]
+        V = np.lib.stride_tricks.sliding_window_view(self.P, length, axis=0)  # (H'-length+1, W', length)
+        r = np.clip(row0 + self.pr, 0, V.shape[0] - 1)
+        return V[r, np.clip(cols + self.pc, 0, V.shape[1] - 1)]
 
     def patches(self, cols: np.ndarray, row0: np.ndarray, length: int, K: int) -> np.ndarray:
-        """(n, 2K+1, length): rows row0.. of the columns cols-K .. cols+K (clipped at the sides)."""
-        V = np.lib.stride_tricks.sliding_window_view(self.T, length, axis=1)
-        jj = np.clip(cols[:, None] + np.arange(-K, K + 1)[None, :], 0, self.W - 1)
-        start = np.clip(row0 + self.pad, 0, V.shape[1] - 1)
-        return V[jj, start[:, None]]
+        """(n, length, 2K+1): rows row0 .. row0+length-1 of the columns cols-K .. cols+K."""
+        V = np.lib.stride_tricks.sliding_window_view(self.P, (length, 2 * K + 1))
+        r = np.clip(row0 + self.pr, 0, V.shape[0] - 1)
+        c = np.clip(cols - K + self.pc, 0, V.shape[1] - 1)
+        return V[r, c]
 
 
 def _parabola_peak(y_m: np.ndarray, y_0: np.ndarray, y_p: np.ndarray) -> np.ndarray:
@@ -357,28 +372,41 @@ def _width_sigma(Y1: np.ndarray, idx_c: np.ndarray, L: int) -> np.ndarray:
     return 0.5 * ((rb + db) - (ra + da))
 
 
-def _hessian_at(colsT: _Columns, rows0: np.ndarray, cols: np.ndarray, n_out: int, K: int,
-                kernels: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-    """Gaussian derivatives at pixels (rows0 + m, cols), m = 0..n_out-1, for each column entry.
+@lru_cache(maxsize=64)
+def _column_bands(sigma: float, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """Kernel matrices of the 2-D stage at scale ``sigma``: ``across`` (2K+1, 3) = [h0 h1 h2]
+    (filtering across the columns), ``along`` (3 n_out, n_out + 2K): row j n_out + m holds h_j
+    at offset m (filtering along the column at the n_out output rows)."""
+    h = gaussian_kernels(sigma)
+    K = (h[0].size - 1) // 2
+    across = np.ascontiguousarray(np.stack(h, axis=1))
+    along = np.zeros((3 * n_out, n_out + 2 * K), np.float32)
+    for j in range(3):
+        for m in range(n_out):
+            along[j * n_out + m, m: m + 2 * K + 1] = h[j]
+    return across, along
 
-    A patch of (2K + 1) columns x (n_out + 2K) rows is gathered per column; it is filtered
-    across the columns first (three dot products with the centre's kernels), then along the
-    column at the n_out output rows only. Plain einsum (no BLAS threads: predictable latency on
-    a loaded machine). Returns (rx, ry, rxx, rxy, ryy), each (n_out, n) float32
-    (x = u = column, y = v = row).
+
+def _hessian_at(im: _Padded, rows0: np.ndarray, cols: np.ndarray, n_out: int, sigma: float) -> tuple[np.ndarray, ...]:
+    """Gaussian derivatives of scale ``sigma`` at pixels (rows0 + m, cols), m = 0..n_out-1.
+
+    A patch of (n_out + 2K) rows x (2K + 1) columns is gathered per column entry; it is filtered
+    across the columns (one small matrix product with [h0 h1 h2]), then along the column at the
+    n_out output rows only (a second one). Stacked per-column products: no large BLAS call (no
+    BLAS threads, predictable latency on a loaded machine). Returns (rx, ry, rxx, rxy, ryy), each
+    (n_out, n) float32 (x = u = column, y = v = row).
     """
-    h0, h1, h2 = kernels
-    n_rows = n_out + 2 * K
-    P = colsT.patches(cols, rows0 - K, n_rows, K).astype(np.float32)  # (n, 2K+1, n_rows)
-    X0 = np.einsum("nkr,k->nr", P, h0)  # smoothed across
-    X1 = np.einsum("nkr,k->nr", P, h1)  # d/du
-    X2 = np.einsum("nkr,k->nr", P, h2)  # d2/du2
-    win = lambda X: np.lib.stride_tricks.sliding_window_view(X, 2 * K + 1, axis=1)  # noqa: E731  (n, n_out, 2K+1)
-    rx = np.einsum("nmi,i->mn", win(X1), h0)
-    ry = np.einsum("nmi,i->mn", win(X0), h1)
-    rxx = np.einsum("nmi,i->mn", win(X2), h0)
-    rxy = np.einsum("nmi,i->mn", win(X1), h1)
-    ryy = np.einsum("nmi,i->mn", win(X0), h2)
+    across, along = _column_bands(float(sigma), int(n_out))
+    K = (across.shape[0] - 1) // 2
+    G = im.patches(cols, rows0 - K, n_out + 2 * K, K).astype(np.float32)  # (n, n_rows, 2K+1)
+    X = G @ across   # (n, n_rows, 3): smoothed across, d/du, d2/du2
+    Y = along @ X    # (n, 3 n_out, 3): rows = (h0 | h1 | h2 along the column) x output row
+    a0, a1, a2 = Y[:, :n_out], Y[:, n_out: 2 * n_out], Y[:, 2 * n_out:]
+    rx = a0[..., 1].T
+    ry = a1[..., 0].T
+    rxx = a0[..., 2].T
+    rxy = a1[..., 1].T
+    ryy = a2[..., 0].T
     return rx, ry, rxx, rxy, ryy
 
 
@@ -450,7 +478,35 @@ def extract_stripe(image: np.ndarray, params: StripeParams | None = None, mask: 
 
 
 def _pick_orientation(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> str:
-    return _line_score(img, params, mask)[1]
+    """"horizontal" or "vertical": the direction in which the line spans more pixels.
+
+    A line at angle a to the image rows spans L cos(a) columns and L sin(a) rows, so comparing
+    the *numbers* of columns and of rows covered by continuous coarse runs picks the per-column
+    layout exactly when |a| < 45 deg (fractions of the image width/height would not: on a
+    1280x1024 frame they tip at 39 deg). Short runs (chessboard X-corners, specks) do not count.
+    """
+    nh = _run_coverage(img, params, mask)
+    nv = _run_coverage(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T))
+    return "vertical" if nv > nh else "horizontal"
+
+
+def _run_lengths(link: np.ndarray) -> np.ndarray:
+    """Per element of a sequence, the length of its run, given ``link[i]`` = element i and i + 1
+    belong together ((n - 1,) bool -> (n,) int)."""
+    starts = np.concatenate([[True], ~np.asarray(link, bool)])
+    lab = np.cumsum(starts) - 1
+    return np.bincount(lab)[lab]
+
+
+def _run_coverage(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> int:
+    """Number of columns whose coarse ridge belongs to a continuous run of >= ORIENTATION_RUN_PX
+    columns (neighbouring band centres within two decimated rows)."""
+    thr = params.min_contrast_dn * _dn_scale(img.dtype)
+    co = _coarse(img, params, mask, second=False)
+    f = _coarse_step(params, img.shape[0])
+    ok = co.contrast >= thr
+    link = ok[:-1] & ok[1:] & (np.abs(np.diff(co.centre)) <= 2 * f + 2)
+    return int(np.count_nonzero(ok & (_run_lengths(link) >= max(ORIENTATION_RUN_PX, params.min_run_px))))
 
 
 #: a line's second derivative along it is small against the one across; at the X-corners of a
@@ -458,13 +514,34 @@ def _pick_orientation(img: np.ndarray, params: StripeParams, mask: np.ndarray | 
 MAX_EIGEN_RATIO = 0.6
 SIGMA_FIRST_PX = 2.0          #: kernel scale of the 1-D stage (and of auto mode's width measurement)
 SIGMA_AUTO_RANGE = (2.0, 3.0)  #: auto sigma = clip(width + 0.5, *range)
+#: runs of at least this many columns count for the automatic orientation
+ORIENTATION_RUN_PX = 16
+#: profile mode: neighbouring points belong to one run when they are at most this many columns
+#: apart and within this distance (px, + half a pixel per skipped column) of the line through
+#: the first point along the mean local direction
+RUN_GAP_PX = 3
+RUN_TOL_PX = 1.0
+
+
+def _point_runs(u: np.ndarray, v: np.ndarray, nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
+    """Run length (points) of each profile-mode point (sorted by u, one per column): a run is a
+    chain of points that continue each other along the line (see RUN_GAP_PX, RUN_TOL_PX)."""
+    if u.size == 0:
+        return np.zeros(0, np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(np.abs(ny) > 1e-6, -nx / ny, 0.0)  # dv/du along the line
+    du = np.diff(u)
+    pred = v[:-1] + 0.5 * (slope[:-1] + slope[1:]) * du
+    link = (du <= RUN_GAP_PX) & (np.abs(v[1:] - pred) <= RUN_TOL_PX + 0.5 * (du - 1))
+    return _run_lengths(link)
 
 
 def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> StripePoints:
     """The detector for a stripe running across the image (one band per column)."""
     H, W = img.shape
     scale = _dn_scale(img.dtype)
-    sat = _saturation_level(img.dtype, params, float(img.max()))
+    need_max = img.dtype != np.uint8 and params.saturation_dn is None
+    sat = _saturation_level(img.dtype, params, float(img.max()) if need_max else 255.0)
     min_c = params.min_contrast_dn * scale
     weak_c = params.weak_contrast_dn * scale
     coarse = _coarse(img, params, mask)
@@ -491,8 +568,8 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
     Rb = int(np.ceil(1.5 * S_max)) + 1
     K_max = int(np.ceil(3.0 * max(s1, SIGMA_AUTO_RANGE[1])))
     half = f + 1 + L + 2
-    colsT = _Columns(img, pad=half + 2 * K_max + Rb + 4)
-    stage1 = [_stage1(colsT, cols, centre, k1, K1, f, L, half) for cols, centre in bands]
+    im = _Padded(img, pad_rows=half + K1 + 2 * K_max + Rb + 4, pad_cols=K_max + 1)
+    stage1 = [_stage1(im, cols, centre, k1, K1, f, L, half) for cols, centre in bands]
 
     # kernel scale of the 2-D stage
     if params.sigma_px is not None:
@@ -502,7 +579,6 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
         w_col = np.sqrt(np.maximum(S_col**2 - s1 * s1 - 1.0 / 6.0, 0.0))
         w_med = float(np.median(w_col)) if w_col.size else SIGMA_FIRST_PX
         s2 = float(np.clip(np.round((w_med + 0.5) * 4) / 4, *SIGMA_AUTO_RANGE))
-    k2 = gaussian_kernels(s2)
     # columns whose 2-D neighbourhood (+-2 sigma) is not all stripe: a line end, a gap, the image
     # side. The across-column smoothing would average a one-sided window there (biased on a
     # slanted line), so those columns use the exact per-column 1-D estimate instead.
@@ -515,7 +591,7 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
 
     out = []
     for (cols, centre), st in zip(bands, stage1):
-        res = _stage2(colsT, cols, centre, st, params, s1, s2, k2, Rb, sat, min_c, weak_c, supported[cols])
+        res = _stage2(im, cols, centre, st, params, s1, s2, Rb, sat, min_c, weak_c, supported[cols])
         if res is None:
             continue
         ucol, u, v, inten, width, contrast, nx, ny, flags = res
@@ -530,21 +606,30 @@ def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | N
         keep = mask[vi, ui]
         u, v, inten, width, contrast, flags, nx, ny = (a[keep] for a in (u, v, inten, width, contrast, flags, nx, ny))
     order = np.lexsort((v, u))
-    pts = StripePoints(u[order].astype(np.float64), v[order].astype(np.float64), inten[order].astype(np.float64),
-                       width[order].astype(np.float64), contrast[order].astype(np.float64),
-                       flags[order].astype(np.int32), np.column_stack([nx[order], ny[order]]).astype(np.float64),
-                       "horizontal", (W, H))
+    u, v, inten, width, contrast, flags, nx, ny = (a[order] for a in (u, v, inten, width, contrast, flags, nx, ny))
+    n_short = 0
+    if not params.all_points and params.min_run_px > 1 and u.size:
+        # a laser line is a continuous ridge across many columns; X-corners of a chessboard,
+        # specks and texture give fragments of a few columns: dropped
+        keep = _point_runs(u, v, nx, ny) >= params.min_run_px
+        n_short = int(u.size - np.count_nonzero(keep))
+        u, v, inten, width, contrast, flags, nx, ny = (a[keep] for a in (u, v, inten, width, contrast, flags, nx, ny))
+    pts = StripePoints(u.astype(np.float64), v.astype(np.float64), inten.astype(np.float64),
+                       width.astype(np.float64), contrast.astype(np.float64), flags.astype(np.int32),
+                       np.column_stack([nx, ny]).astype(np.float64), "horizontal", (W, H))
     pts.meta["sigma_px"] = s2
+    pts.meta["dropped_short_runs"] = n_short
     return pts
 
 
-def _stage1(colsT: _Columns, cols, centre, kernels, K, f, L, half) -> dict:
+def _stage1(im: _Padded, cols, centre, kernels, K, f, L, half) -> dict:
     """1-D stage: the strip along each column filtered along the column (exact per column):
-    centre pixel (max of the smoothed profile, one Newton step) and smoothed width S_col."""
+    centre pixel (max of the smoothed profile, one Newton step), smoothed width S_col and the
+    background step across the line (|left - right| / contrast of the smoothed profile)."""
     n = cols.size
     idx = np.arange(n)
     search = f + 1
-    raw = colsT.windows(cols, centre - half - K, 2 * (half + K) + 1).astype(np.float32)  # (n, len)
+    raw = im.windows(cols, centre - half - K, 2 * (half + K) + 1).astype(np.float32)  # (n, len)
     one = np.ones(1, np.float32)
     Y0, Y1, Y2 = (cv2.sepFilter2D(raw, cv2.CV_32F, k, one, borderType=cv2.BORDER_REPLICATE)[:, K: raw.shape[1] - K]
                   for k in kernels)
@@ -558,15 +643,19 @@ def _stage1(colsT: _Columns, cols, centre, kernels, K, f, L, half) -> dict:
     e = np.divide(-y1, y2, out=np.full_like(y1, np.inf), where=y2 < 0)
     with np.errstate(invalid="ignore", over="ignore"):
         t1 = 2 * e / (1 + np.sqrt(1 + 4 * e * e / np.maximum(S_col, 0.5) ** 2))
+    # the smoothed profile 2.5 widths either side of the centre: equal on a uniform background,
+    # different where the line lies on an intensity step (a printed edge, a shadow border)
+    d = np.clip(np.ceil(2.5 * np.nan_to_num(S_col, nan=1.0)).astype(np.int64), 2, L)
+    ya, yb, yc = Y0[idx, i1 - d], Y0[idx, i1 + d], Y0[idx, i1]
+    edge = np.abs(ya - yb) / np.maximum(yc - np.minimum(ya, yb), 1e-3)
     return {"row1": centre + (i1 - half), "S_col": S_col, "raw": raw[:, K: raw.shape[1] - K],
-            "half": half, "t1": t1, "ridge1": -y2}
+            "half": half, "t1": t1, "ridge1": -y2, "edge": edge}
 
 
-def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: float, s: float, kernels,
+def _stage2(im: _Padded, cols, centre, st: dict, params: StripeParams, s1: float, s: float,
             Rb: int, sat, min_c, weak_c, supported: np.ndarray):
     """2-D stage: Steger at the centre pixels (profile mode) or over the band (all points)."""
-    H = colsT.H
-    K = (kernels[0].size - 1) // 2
+    H = im.H
     n = cols.size
     idx = np.arange(n)
     row1, S_col = st["row1"], st["S_col"]
@@ -576,7 +665,7 @@ def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: f
     else:
         n_out = 3
         rows0 = row1 - 1
-    rx, ry, rxx, rxy, ryy = _hessian_at(colsT, rows0, cols, n_out, K, kernels)
+    rx, ry, rxx, rxy, ryy = _hessian_at(im, rows0, cols, n_out, s)
     tnx, tny, nx, ny, lam = _steger(rx, ry, rxx, rxy, ryy)
     lam_along = rxx + ryy - lam  # the other eigenvalue: ~0 along a line, comparable at corners and blobs
     # stripe width along the column (stage-1 scale removed), then across the line
@@ -637,6 +726,7 @@ def _stage2(colsT: _Columns, cols, centre, st: dict, params: StripeParams, s1: f
     flags = np.zeros(u.size, np.int32)
     flags |= np.where(inten >= sat, FLAG_SATURATED, 0).astype(np.int32)
     flags |= np.where(con < weak_c, FLAG_WEAK, 0).astype(np.int32)
+    flags |= np.where(st["edge"][c_idx] > params.edge_ratio, FLAG_EDGE, 0).astype(np.int32)
     return cols[c_idx], u, v, inten, width, con, nxs, nys, flags
 
 

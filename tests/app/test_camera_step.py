@@ -149,3 +149,22 @@ def test_camera_page_refuses_bad_input(qtbot, ctx, page, tmp_path):
     assert not page.add_view("b.png", small, detect_target(small, spec))
     assert "640x512" in page.status.text() and "800x640" in page.status.text()
     assert live_tasks() == 0 or stop_all_tasks(3000)
+
+
+def test_live_guidance_is_never_cut_off(qtbot, ctx, page):
+    """The live guidance is a word-wrapped line above the image, not an overlay cut at the image edge."""
+    from core.frame import Frame
+    from widgets.image_view import Text
+
+    page.resize(900, 700)                          # narrower than the main window gives the page
+    qtbot.wait(50)
+    ctx.source_spec = "sim"                        # the simulated cell: no board in view
+    ctx.frame_arrived.emit(Frame(0, 0.0, np.full((640, 800), 90, np.uint8)))
+    qtbot.waitUntil(lambda: _idle(page) and page.live_banner.text() != "", timeout=10000)
+    msg = page.live_banner.text()
+    assert msg == "No board in view: press 'Simulated board' for the simulated hand-held board."
+    assert not [o for o in page.live_view.overlays() if isinstance(o, Text)]
+    b = page.live_banner
+    assert b.wordWrap() and b.isVisible()
+    assert b.fontMetrics().horizontalAdvance(msg) > b.width()      # the sentence needs more than one line here ...
+    assert b.heightForWidth(b.width()) <= b.height() + 1          # ... and every wrapped line is shown

@@ -58,31 +58,94 @@ def test_compatibility_and_damage(tmp_path, result_and_scene):
         load_hand_eye(tmp_path / "broken.json")
 
 
-def test_cli_end_to_end_on_a_rendered_session(tmp_path, capsys):
-    """Render a session (12 images + poses.csv in KUKA ABC), calibrate through the CLI, check against truth."""
-    from app.cli import main
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A rendered session (12 images + poses.csv in KUKA ABC, camera.json, truth.json), shared by the CLI tests."""
     from app.commands.calibrate_hand_eye import write_simulated_session
 
+    return write_simulated_session(tmp_path_factory.mktemp("he") / "sess", "kuka-abc", seed=0, supersample=1)
+
+
+def _cli(session, out, *extra, poses=None, images=None):
+    from app.cli import main
+
+    return main(["calibrate", "hand-eye", "--camera", str(session["camera"]), "--images", str(images or session["images"]),
+                 "--poses", str(poses or session["poses"]), "--pose-format", "kuka-abc", "--out", str(out), *extra])
+
+
+def test_cli_end_to_end_on_a_rendered_session(tmp_path, capsys, session):
+    """Calibrate the rendered session through the CLI, check against truth."""
     out = tmp_path / "handeye.json"
-    s = write_simulated_session(tmp_path / "sess", "kuka-abc", seed=0, supersample=1)
-    rc = main(["calibrate", "hand-eye", "--camera", str(s["camera"]), "--images", str(s["images"]), "--poses",
-               str(s["poses"]), "--pose-format", "kuka-abc", "--tcp", "0,0,350,0,0,0", "--out", str(out), "--json"])
+    rc = _cli(session, out, "--tcp", "0,0,350,0,0,0", "--json")
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["pose_count"] == 12 and summary["method"].startswith("refined")
-    truth = json.loads((tmp_path / "sess" / "truth.json").read_text())
+    assert summary["acceptable"] and summary["problems"] == []
+    truth = json.loads(session["truth"].read_text())
     cal = load_hand_eye(out)
     rot, trans = he.transform_error(cal.T_flange_cam, np.asarray(truth["T_flange_cam"]))
     assert rot <= 0.05 and trans <= 0.2, (rot, trans)
     np.testing.assert_allclose(cal.T_flange_tcp[:3, 3], [0, 0, 350])
+    # The stated uncertainty is stored and of the size of the actual error (ground truth).
+    assert cal.acceptable and 0.03 < cal.uncertainty["position_mm"] < 0.2 and trans < 4 * cal.uncertainty["position_mm"]
+    assert cal.raw["position_scale"] == pytest.approx(1.0, abs=0.03)
+
+
+def test_cli_wrong_convention_refused_and_force_marks_it(tmp_path, capsys, session):
+    from app.cli import main
 
     # The same session read with the wrong convention is caught by the residuals.
-    rc = main(["calibrate", "hand-eye", "--camera", str(tmp_path / "sess" / "camera.json"), "--images",
-               str(tmp_path / "sess"), "--poses", str(tmp_path / "sess" / "poses.csv"), "--pose-format", "fanuc-wpr",
-               "--out", str(tmp_path / "wrong.json")])
-    err = capsys.readouterr().err
+    args = ["calibrate", "hand-eye", "--camera", str(session["camera"]), "--images", str(session["images"]), "--poses",
+            str(session["poses"]), "--pose-format", "fanuc-wpr", "--out", str(tmp_path / "wrong.json")]
+    rc = main(args)
+    cap = capsys.readouterr()
+    err = cap.err
     assert rc == 2 and "Nothing was written" in err and "--pose-format" in err and "fanuc-wpr" in err
     assert not (tmp_path / "wrong.json").exists()
+    assert "[ERROR" not in err + cap.out  # no OpenCV log lines, our own words only
+    # --force writes it, marked as not trustworthy in the file.
+    assert main(args + ["--force"]) == 0
+    assert "NOT TRUSTWORTHY" in capsys.readouterr().out
+    cal = load_hand_eye(tmp_path / "wrong.json")
+    assert not cal.acceptable and cal.problems and "10x" in cal.problems[0]
+
+
+def test_cli_refuses_positions_in_metres(tmp_path, capsys, session):
+    """QA defect 1: x, y, z in metres gave rc 0 and a file 500 mm off; now refused, nothing written."""
+    from core.calib.robot_poses import read_pose_csv, write_pose_csv_text
+
+    rows = read_pose_csv(session["poses"], "kuka-abc")
+    scaled = []
+    for r in rows:
+        T = np.array(r.T_base_flange)
+        T[:3, 3] /= 1000.0
+        scaled.append((r.image, T))
+    poses_m = tmp_path / "poses_m.csv"
+    poses_m.write_text(write_pose_csv_text(scaled, "kuka-abc"))
+    out = tmp_path / "x.json"
+    assert _cli(session, out, poses=poses_m) == 2
+    err = capsys.readouterr().err
+    assert "look like metres" in err and "mm" in err
+    assert not out.exists()
+
+
+def test_cli_out_folder_and_board_not_found(tmp_path, capsys, session):
+    import shutil
+
+    import cv2
+
+    # --out pointing at a folder: refused up front with a message (was an IsADirectoryError traceback).
+    assert _cli(session, tmp_path) == 2
+    assert "is a folder" in capsys.readouterr().err
+    # 8 of 12 images blank: the message says how many were skipped and the real minimum.
+    imgs = tmp_path / "imgs"
+    shutil.copytree(session["images"], imgs)
+    for k in range(5, 13):
+        cv2.imwrite(str(imgs / f"pose_{k:02d}.png"), np.full((1024, 1280), 90, np.uint8))
+    assert _cli(session, tmp_path / "o.json", images=imgs, poses=imgs / "poses.csv") == 2
+    err = capsys.readouterr().err
+    assert "found in only 4 of the 12 images" in err and "8 skipped" in err and "at least 5" in err
+    assert "pose_05.png: board not found" in err
 
 
 def test_cli_errors_name_the_file(tmp_path, capsys):

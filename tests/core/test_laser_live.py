@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.camera import apply_T, invert_T, make_T, rot_x, rot_z
+from core.camera import invert_T, make_T, rot_x, rot_z
 from core.laser.live import (FLAG_LOST, LASER_SCENES, NOMINAL_SOURCE, LaserCalibration, LiveProfiler, ProfileRow,
                              assemble_scan, nominal_calibration_for, resample_profile)
 from core.laser.stripe import FLAG_DOUBLED, extract_stripe

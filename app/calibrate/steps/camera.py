@@ -246,8 +246,26 @@ class CameraStepPage(QWidget):
 
         # ---- right: live view | result
         self.tabs = QTabWidget()
+        live = QWidget()
+        ll = QVBoxLayout(live)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.setSpacing(2)
+        # the live guidance ("Hold the board still", "No board in view: ...") as a word-wrapped line
+        # above the image: an overlay drawn on the image would be cut off at the image's edge
+        self.live_banner = QLabel("")
+        self.live_banner.setObjectName("liveBanner")
+        self.live_banner.setWordWrap(True)
+        bf = QFont(self.font())
+        bf.setBold(True)
+        bf.setPointSize(bf.pointSize() + 1)
+        self.live_banner.setFont(bf)
+        self.live_banner.setMinimumHeight(int(2.2 * QFontMetrics(bf).lineSpacing()))
+        self.live_banner.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter)
+        self.live_banner.setContentsMargins(8, 2, 8, 2)
+        ll.addWidget(self.live_banner)
         self.live_view = ImageView(placeholder="No live image: choose 'Simulated board' or a camera source")
-        self.tabs.addTab(self.live_view, "Live")
+        ll.addWidget(self.live_view, 1)
+        self.tabs.addTab(live, "Live")
         res = QWidget()
         rl = QVBoxLayout(res)
         rsplit = QSplitter(Qt.Orientation.Vertical)
@@ -359,15 +377,23 @@ class CameraStepPage(QWidget):
                                    on_done=lambda det, fr=frame: self._on_live(fr, det),
                                    on_error=lambda exc, tb: None)
 
+    def set_live_message(self, text: str, colour: str = "#ffffff") -> None:
+        """The live guidance line above the image (word-wrapped, never cut off)."""
+        self.live_banner.setText(text)
+        self.live_banner.setToolTip(text)
+        self.live_banner.setStyleSheet(f"QLabel#liveBanner {{ color: {colour}; }}")
+
     def _on_live(self, frame: Any, det: Any) -> None:
-        from widgets.image_view import Points, Text
+        from widgets.image_view import Points
 
         self._live_det = det
         self._n_live += 1
         size = (frame.image.shape[1], frame.image.shape[0])
         if not self._ensure_coverage(size):
-            self.live_view.set_overlays([Text(10, 10, f"live image {size[0]}x{size[1]} px differs from the captured "
-                                                      f"views ({self._image_size[0]}x{self._image_size[1]} px)", "#ff5252")])
+            self.live_view.set_overlays([])
+            self.set_live_message(f"The live image is {size[0]}x{size[1]} px but the captured views are "
+                                  f"{self._image_size[0]}x{self._image_size[1]} px: Clear the views or switch "
+                                  "back to that camera.", "#ff5252")
         else:
             over = []
             if det.found:
@@ -382,7 +408,7 @@ class CameraStepPage(QWidget):
                     decision.message = "No board in view: press 'Simulated board' for the simulated hand-held board."
             colour = {"capture": "#00e676", "captured": "#00e676", "settling": "#ffd54f",
                       "redundant": "#ffb74d"}.get(decision.state, "#ff8a80")
-            over.append(Text(12, 12, decision.message, colour, 14))
+            self.set_live_message(decision.message, colour)
             self.live_view.set_overlays(over)
             if decision.capture and self.auto_box.isChecked():
                 self._capture_frame(frame, auto=True)
@@ -643,7 +669,7 @@ class CameraStepPage(QWidget):
             seg[0::3] = vr.image_points
             seg[1::3] = vr.image_points + gain * r
             over.append(Polyline(seg, "#ff5252", 2))
-            over.append(Text(10, 10, f"{v['name']}: {vr.rms_px:.3f} px RMS; residuals x{gain:.0f}", "#ffffff", 12))
+            over.append(Text(10, 10, f"residuals x{gain:.0f}", "#ffffff", 12))   # name and RMS: in the caption
             self.view_caption.setText(f"{v['name']}: {vr.rms_px:.3f} px RMS" + ("" if vr.used else f" - {vr.reason}"))
         else:
             self.view_caption.setText(v["name"])
