@@ -35,6 +35,10 @@ from PySide6.QtCore import QObject, QThread, Signal, Slot
 
 from core.errors import WeldscopeError
 
+
+#: Frame.meta keys written by live pipelines (app/live), not by the source: not recorded.
+DERIVED_META_KEYS = ("scan_points_mm", "profile", "laser")
+
 log = logging.getLogger(__name__)
 
 #: Every reader thread that may still run, whoever owns it: a QThread object destroyed while its
@@ -220,7 +224,9 @@ class _ReaderThread(QThread):
             try:
                 from core.io.recording import RecordingWriter
 
-                self._writer = RecordingWriter(folder, str(self.source.name), settings)
+                # results the live pipelines derive from the image are recomputed on replay
+                self._writer = RecordingWriter(folder, str(self.source.name), settings,
+                                               exclude_meta=DERIVED_META_KEYS)
                 self.recorded = 0
                 self.recording_started.emit(self.generation, str(folder))
             except BaseException as exc:  # noqa: BLE001

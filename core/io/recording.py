@@ -51,10 +51,13 @@ class RecordingWriter:
         source_name: name of the source (e.g. "sim:cell", "camera:0").
         settings: source settings kept in the manifest (exposure, scene options, ...).
         sync_every_s: fsync period in seconds (0 = after every frame).
+        exclude_meta: metadata keys not to store (results a pipeline derived from the image and
+            recomputes on replay, e.g. the live laser profile), so recordings hold what the
+            source delivered.
     """
 
     def __init__(self, folder: str | os.PathLike, source_name: str, settings: dict | None = None,
-                 sync_every_s: float = 0.5) -> None:
+                 sync_every_s: float = 0.5, exclude_meta: tuple[str, ...] = ()) -> None:
         self.folder = Path(folder)
         if self.folder.exists() and any(self.folder.iterdir()):
             raise InputError(f"Recording folder {self.folder} already exists and is not empty; choose a new folder "
@@ -63,6 +66,7 @@ class RecordingWriter:
         self.source_name = source_name
         self.settings = dict(settings or {})
         self.sync_every_s = sync_every_s
+        self.exclude_meta = tuple(exclude_meta)
         self.count = 0
         self._pending: list[Path] = []
         self._last_sync = time.monotonic()
@@ -108,8 +112,9 @@ class RecordingWriter:
             name = f"frames/{n:06d}{suffix}.png"
             self._write_file(self.folder / name, data)
             files.append({"name": name, "bytes": len(data), "crc32": zlib.crc32(data)})
+        meta = {k: v for k, v in frame.meta.items() if k not in self.exclude_meta} if self.exclude_meta else frame.meta
         line = json.dumps({"index": n, "source_index": int(frame.index), "t_s": float(frame.t_s),
-                           "files": files, "meta": frame.meta}, default=_json_default)
+                           "files": files, "meta": meta}, default=_json_default)
         self._index.write((line + "\n").encode("utf-8"))
         self.count += 1
         self._maybe_sync()

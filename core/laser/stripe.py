@@ -48,6 +48,7 @@ from math import erf, sqrt
 
 import cv2
 import numpy as np
+from scipy.ndimage import median_filter
 
 from core.errors import InputError
 
@@ -244,7 +245,7 @@ def _excess(img: np.ndarray, c: int) -> np.ndarray:
 def _line_score(img: np.ndarray, params: "StripeParams", mask: np.ndarray | None = None) -> tuple[float, str]:
     """(score, orientation): fraction of columns (rows) where the coarse search finds a ridge,
     minus that fraction in the other direction; the orientation with the larger fraction."""
-    thr = params.min_contrast_dn * _dn_scale(img.dtype)
+    thr = params.min_contrast_dn * _dn_scale(img)
     fh = float(np.mean(_coarse(img, params, mask).contrast >= thr))
     fv = float(np.mean(_coarse(cv2.transpose(img), params, None if mask is None else np.ascontiguousarray(mask.T)).contrast >= thr))
     if params.orientation == "horizontal":
@@ -254,22 +255,30 @@ def _line_score(img: np.ndarray, params: "StripeParams", mask: np.ndarray | None
     return abs(fh - fv), ("vertical" if fv > fh else "horizontal")
 
 
-def _dn_scale(dtype: np.dtype) -> float:
-    if np.issubdtype(dtype, np.integer):
-        return float(np.iinfo(dtype).max) / 255.0
-    return 1.0
+def _full_scale(img: np.ndarray) -> float:
+    """Full-scale count of an image: 255 for 8 bit; for uint16 the smallest of 10/12/14/16 bits
+    that holds the frame's maximum (10..14-bit cameras deliver uint16 frames); 255 for float."""
+    if img.dtype == np.uint8:
+        return 255.0
+    if np.issubdtype(img.dtype, np.integer):
+        m = float(img.max()) if img.size else 0.0
+        for bits in (10, 12, 14, 16):
+            if m <= 2**bits - 1:
+                return float(2**bits - 1)
+        return float(np.iinfo(img.dtype).max)
+    return 255.0
 
 
-def _saturation_level(dtype: np.dtype, params: StripeParams, actual_max: float) -> float:
+def _dn_scale(img: np.ndarray) -> float:
+    """Factor from the 8-bit DN thresholds to this image's counts (full scale / 255)."""
+    return _full_scale(img) / 255.0
+
+
+def _saturation_level(img: np.ndarray, params: StripeParams) -> float:
     if params.saturation_dn is not None:
         return float(params.saturation_dn)
-    if dtype == np.uint8:
-        return 255.0
-    if np.issubdtype(dtype, np.integer):
-        # 10/12/14-bit data in uint16: the smallest bit depth that holds the frame's maximum
-        for bits in (10, 12, 14, 16):
-            if actual_max <= 2**bits - 1:
-                return float(2**bits - 1)
+    if np.issubdtype(img.dtype, np.integer):
+        return _full_scale(img)
     return float("inf")
 
 
@@ -357,19 +366,17 @@ def _parabola_peak(y_m: np.ndarray, y_0: np.ndarray, y_p: np.ndarray) -> np.ndar
 
 
 def _width_sigma(Y1: np.ndarray, idx_c: np.ndarray, L: int) -> np.ndarray:
-    """Half the distance between the first-derivative extrema around idx_c, px. Y1: (n, len)."""
-    n, n_rows = Y1.shape
+    """Half the distance between the first-derivative extrema around idx_c, px. Y1: (n, len),
+    idx_c in [L + 1, len - L - 2] (the maximum within L above, the minimum within L below)."""
+    n = Y1.shape[0]
     idx = np.arange(n)
-    off = np.arange(-L, L + 1)
-    rows = np.clip(idx_c[:, None] + off[None, :], 1, n_rows - 2)
-    vals = Y1[idx[:, None], rows]
-    above = off[None, :] <= 0
-    ia = np.argmax(np.where(above, vals, -np.inf), axis=1)
-    ib = np.argmin(np.where(off[None, :] >= 0, vals, np.inf), axis=1)
-    ra, rb = rows[idx, ia], rows[idx, ib]
-    da = _parabola_peak(Y1[idx, ra - 1], Y1[idx, ra], Y1[idx, ra + 1])
-    db = _parabola_peak(-Y1[idx, rb - 1], -Y1[idx, rb], -Y1[idx, rb + 1])
-    return 0.5 * ((rb + db) - (ra + da))
+    V = np.lib.stride_tricks.sliding_window_view(Y1, 2 * L + 3, axis=1)
+    vals = V[idx, idx_c - L - 1]  # (n, 2L + 3): offsets -L-1 .. L+1
+    ia = np.argmax(vals[:, 1: L + 2], axis=1) + 1          # offsets -L .. 0
+    ib = np.argmin(vals[:, L + 1: 2 * L + 2], axis=1) + L + 1  # offsets 0 .. L
+    da = _parabola_peak(vals[idx, ia - 1], vals[idx, ia], vals[idx, ia + 1])
+    db = _parabola_peak(-vals[idx, ib - 1], -vals[idx, ib], -vals[idx, ib + 1])
+    return 0.5 * ((ib + db) - (ia + da))
 
 
 @lru_cache(maxsize=64)
@@ -501,7 +508,7 @@ def _run_lengths(link: np.ndarray) -> np.ndarray:
 def _run_coverage(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> int:
     """Number of columns whose coarse ridge belongs to a continuous run of >= ORIENTATION_RUN_PX
     columns (neighbouring band centres within two decimated rows)."""
-    thr = params.min_contrast_dn * _dn_scale(img.dtype)
+    thr = params.min_contrast_dn * _dn_scale(img)
     co = _coarse(img, params, mask, second=False)
     f = _coarse_step(params, img.shape[0])
     ok = co.contrast >= thr
@@ -521,6 +528,8 @@ ORIENTATION_RUN_PX = 16
 #: the first point along the mean local direction
 RUN_GAP_PX = 3
 RUN_TOL_PX = 1.0
+#: profile mode: points wider than max_width_px are judged by the median over this many points
+WIDTH_MEDIAN_PX = 9
 
 
 def _point_runs(u: np.ndarray, v: np.ndarray, nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
@@ -539,9 +548,8 @@ def _point_runs(u: np.ndarray, v: np.ndarray, nx: np.ndarray, ny: np.ndarray) ->
 def _extract_columns(img: np.ndarray, params: StripeParams, mask: np.ndarray | None) -> StripePoints:
     """The detector for a stripe running across the image (one band per column)."""
     H, W = img.shape
-    scale = _dn_scale(img.dtype)
-    need_max = img.dtype != np.uint8 and params.saturation_dn is None
-    sat = _saturation_level(img.dtype, params, float(img.max()) if need_max else 255.0)
+    scale = _dn_scale(img)
+    sat = _saturation_level(img, params)
     min_c = params.min_contrast_dn * scale
     weak_c = params.weak_contrast_dn * scale
     coarse = _coarse(img, params, mask)
@@ -712,7 +720,11 @@ def _stage2(im: _Padded, cols, centre, st: dict, params: StripeParams, s1: float
     nxs, nys = nx[m_idx, c_idx], ny[m_idx, c_idx]
     con = contrast[m_idx, c_idx]
     width = w_n[m_idx, c_idx] if w_n.shape[0] > 1 else w_n[0, c_idx]
-    wide = width > params.max_width_px  # wider than any laser line: background texture, glare
+    # wider than any laser line: background texture, glare. In profile mode the test uses the
+    # median width of the neighbouring columns' points: a single width is noisy on a faint line
+    # (a 4 px line measures 3-6 px on a chessboard), texture and glare are wide throughout.
+    wref = width if params.all_points or width.size < 3 else median_filter(width, size=WIDTH_MEDIAN_PX, mode="nearest")
+    wide = wref > params.max_width_px
     if wide.any():
         keep = ~wide
         u, v, prow, m_idx, c_idx, nxs, nys, con, width = (a[keep] for a in (u, v, prow, m_idx, c_idx, nxs, nys, con, width))
@@ -748,7 +760,7 @@ def centroid_columns(image: np.ndarray, min_contrast_dn: float = 8.0, half_band_
     thr = 0.5 * (lo + hi)
     w = np.clip(band - thr[None, :], 0, None)
     sw = w.sum(axis=0)
-    ok = (hi - lo >= min_contrast_dn * _dn_scale(img.dtype)) & (sw > 0)
+    ok = (hi - lo >= min_contrast_dn * _dn_scale(img)) & (sw > 0)
     v = (w * rows).sum(axis=0)[ok] / sw[ok]
     u = np.arange(W)[ok].astype(np.float64)
     n = u.size
@@ -774,7 +786,7 @@ def steger_full_image(image: np.ndarray, sigma_px: float = 2.0, min_contrast_dn:
     rxy = cv2.sepFilter2D(f, cv2.CV_32F, h1, h1)
     ryy = cv2.sepFilter2D(f, cv2.CV_32F, h0, h2)
     tnx, tny, nx, ny, lam = _steger(rx, ry, rxx, rxy, ryy)
-    ok = (np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (-lam * (sigma_px**2 + width_px**2) >= min_contrast_dn * _dn_scale(img.dtype))
+    ok = (np.abs(tnx) <= 0.5) & (np.abs(tny) <= 0.5) & (-lam * (sigma_px**2 + width_px**2) >= min_contrast_dn * _dn_scale(img))
     vv, uu = np.nonzero(ok)
     u = uu + tnx[vv, uu]
     v = vv + tny[vv, uu]

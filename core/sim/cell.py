@@ -2,7 +2,9 @@
 
 Scene "cell" (the embedded default, the demo and a test bed): the torch-mounted profile sensor
 (core.sim.profile_sensor) travels along +y over a bead on a plate at ``speed_mm_s`` (6 mm/s) and
-``fps`` (50 frames/s), i.e. a profile every 0.12 mm, fine enough for the 0.8 mm roughness cut-off;
+``fps`` (50 frames/s), i.e. a profile every 0.12 mm, fine enough for the 0.8 mm roughness cut-off
+(the grading thresholds were calibrated on a 0.05 mm grid, so live cell passes are analysed but
+not graded; ``make_cell(speed_mm_s=2.5)`` gives a graded pass);
 every frame is the camera image of the laser line (1280x1024, 8 bit, shot + read noise) with
 ground truth. Frame timestamps are scene time: a realtime source delivers frames as fast as they
 render up to that rate, so the demo may run slower than real time but its data stay consistent.

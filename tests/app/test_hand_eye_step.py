@@ -57,6 +57,12 @@ def test_full_session_on_the_simulated_cell(qtbot, page, env):
 
     assert page.is_sim and page.pose_source.currentText() == "Simulated controller"
     assert not page.solve_button.isEnabled()
+    # Nothing done yet: a neutral hint, not a red one; the page says the simulator's intrinsics are used.
+    from widgets.pose_diversity_meter import BAD
+
+    assert BAD not in page.meter.hint_label.styleSheet()
+    assert "simulator intrinsics" in page.camera_info.text()
+    assert not any("Paper" in w.text() for w in page.findChildren(type(page.torch_label)))
     _capture(qtbot, page, 3)
     assert "Too few poses" in page.meter.hint
     assert not page.solve_button.isEnabled()
@@ -75,8 +81,30 @@ def test_full_session_on_the_simulated_cell(qtbot, page, env):
     assert "vs simulator truth" in page.result_label.text()
     rot, trans = transform_error(res.T_flange_cam, page.scene.robot.T_flange_cam)
     assert rot <= 0.05 and trans <= 0.2
+    assert res.acceptable and page.save_button.isEnabled() and not page.save_anyway_button.isVisible()
+    assert f"±{res.uncertainty.position_mm:.3f} mm" in page.result_label.text()
+    # One overlay label per image (two stacked labels overlapped once the image was scaled down).
+    from widgets.image_view import Text
+
+    texts = [o for o in page.image_view.overlays() if isinstance(o, Text)]
+    assert len(texts) == 1 and "corners" in texts[0].text and "px RMS" in texts[0].text
+    # QA defect 6: the page at the width it gets in the main window (1600 px screen): the 3-D view
+    # must not squeeze the centre, every tab title is readable, the TCP field shows its start.
+    page.resize(1250, 900)
+    qtbot.wait(50)
+    centre_before = page.tabs.width()
     page.tabs.setCurrentIndex(1)
     qtbot.waitUntil(lambda: page._scene3d is not None, timeout=5000)
+    qtbot.wait(100)
+    assert page.tabs.width() >= centre_before - 2 and page.tabs.width() >= 450, (centre_before, page.tabs.width())
+    bar = page.tabs.tabBar()
+    for i in range(page.tabs.count()):
+        assert bar.tabRect(i).right() <= bar.width() and bar.tabRect(i).width() >= bar.fontMetrics().horizontalAdvance(
+            page.tabs.tabText(i)), page.tabs.tabText(i)
+    assert page.tcp_edit.cursorPosition() == 0
+    table = page.results_table
+    last = table.visualItemRect(table.item(table.rowCount() - 1, 0))
+    assert last.bottom() <= table.viewport().height(), "the Methods table must show all six rows"
     assert {"base", "flanges", "frustums", "boards"} <= set(page._scene3d.names())
     qtbot.wait(300)
     page._scene3d.render_now()
@@ -123,6 +151,17 @@ def test_degenerate_set_keeps_solve_disabled_and_names_the_move(qtbot, page):
 
 
 def test_typed_pose_errors_are_shown(qtbot, page):
+    from core.calib.robot_poses import pose_to_T
+
+    # Changing the pose format converts what was typed (QA: it did not).
+    page.format_combo.setCurrentText("kuka-abc")
+    page.typed_edit.setText("900, 10, 500, 30, -20, 170")
+    T = pose_to_T([900, 10, 500, 30, -20, 170], "kuka-abc")
+    page.format_combo.setCurrentText("xyzquat")
+    vals = [float(v) for v in page.typed_edit.text().split(",")]
+    assert len(vals) == 7
+    np.testing.assert_allclose(pose_to_T(vals, "xyzquat"), T, atol=1e-3)
+    page.format_combo.setCurrentText("kuka-abc")
     page.pose_source.setCurrentText("Typed in")
     page.typed_edit.setText("1, 2, three")
     page.capture()
@@ -143,3 +182,63 @@ def test_import_csv_and_images(qtbot, page, tmp_path):
     assert page.captures[0].pose_source == "file" and "Imported 6 poses" in page.status_label.text()
     assert page.meter.diversity.n_poses == 6 and not page.meter.diversity.degenerate
     assert page.solve_button.isEnabled()
+    # The table lists the imported images (not requests "captured" by row order), the first is shown,
+    # the progress bar is complete, and live capture waits for Clear.
+    assert page.request_box.title() == "Imported poses"
+    assert [page.request_table.item(r, 1).text() for r in range(6)] == [f"pose_{k:02d}.png" for k in range(1, 7)]
+    assert page.progress.value() == 100 and not page.capture_button.isEnabled()
+    labels = " ".join(getattr(o, "text", "") for o in page.image_view.overlays())
+    assert "live view" not in labels and "pose_01.png" in labels
+    page.clear_captures()
+    assert not page.captures and page.request_box.title() == "Requested poses" and page.capture_button.isEnabled()
+
+
+def test_untrustworthy_result_is_not_saved_with_one_click(qtbot, page, monkeypatch):
+    """QA defect 3: score 288, 'Not trustworthy' in red, yet Save enabled and saving with one click."""
+    from PySide6.QtWidgets import QMessageBox
+
+    from core.calib import hand_eye as he
+    from core.calib import robot_poses as rp
+    from core.calib.hand_eye_file import load_hand_eye
+    from core.sim.hand_eye_scene import corner_observations, make_hand_eye_scene
+
+    scene = make_hand_eye_scene(seed=2)
+    Tb, img, obj = corner_observations(scene, 0.05, np.random.default_rng(2))
+    wrong = [rp.pose_to_T(rp.T_to_pose(T, "kuka-abc"), "fanuc-wpr") for T in Tb]  # wrong convention
+    res = he.calibrate_hand_eye(wrong, [he.BoardView(i, o) for i, o in zip(img, obj)], scene.camera, check_poses=False)
+    assert not res.acceptable
+    page._solved(res)
+    assert not page.save_button.isEnabled() and page.save_anyway_button.isVisible()
+    assert "Not trustworthy" in page.result_label.text()
+    assert page.save() is None and not page.default_path().exists()
+    assert "Not saved" in page.status_label.text()
+    # "Save anyway..." asks; Cancel writes nothing, Save writes a file marked not trustworthy.
+    monkeypatch.setattr(QMessageBox, "exec", lambda self: QMessageBox.StandardButton.Cancel)
+    page._save_anyway()
+    assert not page.default_path().exists()
+    monkeypatch.setattr(QMessageBox, "exec", lambda self: QMessageBox.StandardButton.Save)
+    page._save_anyway()
+    cal = load_hand_eye(page.default_path())
+    assert not cal.acceptable and cal.problems
+    # The Methods table keeps room for all six rows under the long red note.
+    table = page.results_table
+    assert table.visualItemRect(table.item(5, 0)).bottom() <= table.viewport().height()
+
+
+def test_camera_calibration_of_another_size_is_refused(qtbot, page, env):
+    """QA defect 4: camera.json for 1920x1080 with 1280x1024 images: capture and solve succeeded."""
+    from core.calib.camera_file import KIND, SCHEMA_VERSION, save_camera_calibration
+    from core.camera import CameraModel
+
+    _capture(qtbot, page, 1)
+    cam = CameraModel.from_sensor(size=(1920, 1080), camera_id="cam-1920")
+    path = env / "cam1920.json"
+    save_camera_calibration(path, {"schema_version": SCHEMA_VERSION, "kind": KIND, **cam.to_dict(), "rms_px": 0.1})
+    page.context.set_calibration("camera", path)
+    assert page.camera.size == (1920, 1080) and "1920x1080" in page.camera_info.text()
+    page.solve()
+    assert not page._busy() and page.result is None
+    assert "1280x1024 px but the camera calibration was made for 1920x1080" in page.status_label.text()
+    page.capture()
+    qtbot.waitUntil(lambda: not page._busy(), timeout=20000)
+    assert len(page.captures) == 1 and "1920x1080" in page.status_label.text()

@@ -137,14 +137,22 @@ def test_cli_out_folder_and_board_not_found(tmp_path, capsys, session):
     # --out pointing at a folder: refused up front with a message (was an IsADirectoryError traceback).
     assert _cli(session, tmp_path) == 2
     assert "is a folder" in capsys.readouterr().err
-    # 8 of 12 images blank: the message says how many were skipped and the real minimum.
+    # 3 of 7 images blank: the message says how many were skipped and the real minimum (QA: 8 of 12 blank
+    # gave "Too few poses: 4 captured ... capture 1 more" and a check of "< 3" with a message saying 5).
     imgs = tmp_path / "imgs"
-    shutil.copytree(session["images"], imgs)
-    for k in range(5, 13):
-        cv2.imwrite(str(imgs / f"pose_{k:02d}.png"), np.full((1024, 1280), 90, np.uint8))
+    imgs.mkdir()
+    lines = session["poses"].read_text().splitlines()
+    header = next(k for k, line in enumerate(lines) if line.startswith("image,"))
+    (imgs / "poses.csv").write_text("\n".join(lines[: header + 8]) + "\n")
+    for k in range(1, 8):
+        name = f"pose_{k:02d}.png"
+        if k <= 4:
+            shutil.copy(session["images"] / name, imgs / name)
+        else:
+            cv2.imwrite(str(imgs / name), np.full((1024, 1280), 90, np.uint8))
     assert _cli(session, tmp_path / "o.json", images=imgs, poses=imgs / "poses.csv") == 2
     err = capsys.readouterr().err
-    assert "found in only 4 of the 12 images" in err and "8 skipped" in err and "at least 5" in err
+    assert "found in only 4 of the 7 images" in err and "3 skipped" in err and "at least 5" in err
     assert "pose_05.png: board not found" in err
 
 

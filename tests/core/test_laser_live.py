@@ -180,7 +180,7 @@ def test_assembled_scan_keeps_measured_and_flags_repaired(cell, profiler):
     meas = scan.points[~scan.repaired]
     assert np.median(np.abs(meas[:, 2] - sc.work.height(meas[:, 0], meas[:, 1]))) < 0.02
     hm = scan.heightmap
-    assert hm.dx_mm == 0.05 and hm.dy_mm == pytest.approx(40 * 6.0 / 50.0)
+    assert hm.dx_mm == 0.05 and hm.dy_mm == pytest.approx(40 * sc.speed_mm_s / sc.nominal_fps)
     assert hm.shape[0] == 3 and scan.repaired_mask.shape == hm.shape
     assert not (scan.repaired_mask & ~np.isfinite(hm.z_mm)).any()
     assert int(scan.repaired_mask.sum()) <= scan.n_repaired

@@ -161,3 +161,13 @@ def test_cli_sim_info_and_bad_paths(tmp_path, capsys):
     assert main(["sim", "cell", "--out", "/proc/weldscope-cannot-write", "--frames", "1"]) == 2
     err = capsys.readouterr().err
     assert "--frames must be at least 1" in err and "Check the path" in err and "Traceback" not in err
+
+
+def test_derived_metadata_can_be_left_out(tmp_path, rng):
+    f = next(_frames(1, rng))
+    f.meta["profile"] = {"x_mm": list(range(1000))}
+    with RecordingWriter(tmp_path / "d", "x", exclude_meta=("profile",)) as w:
+        w.append(f)
+    got = open_recording(tmp_path / "d").frame(0)
+    assert "profile" not in got.meta and got.meta["encoder_mm"] == pytest.approx(0.0)
+    assert "profile" in f.meta  # the live frame itself is untouched
