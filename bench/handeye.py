@@ -144,6 +144,7 @@ def _rendered(seeds: list[int]) -> tuple[list[tuple], dict[str, list[int]], floa
 
     rows, corner_rms, t_det = [], [], 0.0
     wins: dict[str, list[int]] = {m: [0, 0, 0] for m in OPENCV_METHODS}  # [rot wins, trans wins, cases]
+    all_errs: dict[str, list] = {m: [] for m in METHODS}
     for seed in seeds:
         scene = make_hand_eye_scene(seed=seed)
         Tb, views = [], []
@@ -158,6 +159,8 @@ def _rendered(seeds: list[int]) -> tuple[list[tuple], dict[str, list[int]], floa
             views.append(BoardView(d.image_points, d.object_points, f"pose {k + 1}"))
         res = calibrate_hand_eye(Tb, views, scene.camera, max_uncertainty_mm=NO_LIMIT, max_uncertainty_deg=NO_LIMIT)
         errs = {c.method.split()[0]: transform_error(c.T_X, scene.robot.T_flange_cam) for c in res.candidates if c.ok}
+        for m in METHODS:
+            all_errs[m].append(errs.get(m, (np.nan, np.nan)))
         best_rot = min(errs, key=lambda m: errs[m][0])
         best_tr = min(errs, key=lambda m: errs[m][1])
         for c in res.candidates:
@@ -174,7 +177,8 @@ def _rendered(seeds: list[int]) -> tuple[list[tuple], dict[str, list[int]], floa
                 wins[m][0] += 1
             if m not in errs or errs["refined"][1] < errs[m][1]:
                 wins[m][1] += 1
-    return rows, wins, float(np.mean(corner_rms)), t_det / (len(seeds) * 12)
+    rms = {m: (_rms(np.asarray(v)[:, 0]), _rms(np.asarray(v)[:, 1])) for m, v in all_errs.items()}
+    return rows, wins, rms, float(np.mean(corner_rms)), t_det / (len(seeds) * 12)
 
 
 def main(argv: list[str]) -> int:
@@ -230,14 +234,17 @@ def main(argv: list[str]) -> int:
     print(f"(fast-path trials took {time.perf_counter() - t0:.0f} s)")
 
     if rendered > 0:
-        rrows, wins, crms, tdet = _rendered(list(range(rendered)))
+        rrows, wins, rrms, crms, tdet = _rendered(list(range(rendered)))
         print(f"\n== full image pipeline (rendered 1280x1024 images, board detection), bar case, {rendered} seeds")
         print(f"detected corner rms vs truth: {crms:.3f} px; detection {tdet * 1000:.0f} ms per image")
         print(table(rrows, ("case", "method", "rot err deg", "trans err mm", "reproj rms px", "score", "winner")))
         print("refined lower error than the method, rendered cases (rot / trans): " + "; ".join(
             f"{m} {w[0]}/{w[2]} / {w[1]}/{w[2]}" for m, w in wins.items()))
-        print("(single rendered cases are noisy: one case per seed; the win rates over the fast-path trials above "
-              "are the statistically meaningful comparison)")
+        print("RMS over the rendered cases (rot deg / trans mm): " + "; ".join(
+            f"{m} {r:.4f} / {t:.3f}" for m, (r, t) in rrms.items()) + f"; CRLB of the bar case {_rms(crlb[:, 0]):.4f} / "
+            f"{_rms(crlb[:, 1]):.3f}")
+        print(f"(with {rendered} rendered cases a win count is noisy (+-{100 / math.sqrt(rendered) / 2:.0f} % at 1 sigma); "
+              "the win rates over the fast-path trials above are the statistically meaningful comparison)")
 
     scene = make_hand_eye_scene(seed=5)
     Tb, img, obj = corner_observations(scene, 0.05, np.random.default_rng(5))

@@ -76,36 +76,45 @@ def load_session(camera, images_dir: str | Path, poses_csv: str | Path, pose_for
 
 def write_simulated_session(folder: str | Path, pose_format: str = "kuka-abc", seed: int = 0, n_poses: int = 12,
                             target: str = DEFAULT_TARGET, setup: str = "eye-in-hand", supersample: int = 2) -> dict[str, Path]:
-    """Render the "hand-eye" scene into ``folder``: pose_NN.png, poses.csv, camera.json (sim truth), truth.json.
+    """Render a simulated session into ``folder``: pose_NN.png, poses.csv, camera.json (sim truth), truth.json.
 
-    ``supersample`` 1 renders 4x faster with slightly harder edges (tests).
+    ``setup`` "eye-in-hand": the sensor on the flange over a fixed board (scene "hand-eye"; truth
+    T_flange_cam, T_base_board, T_flange_tcp); "eye-to-hand": a fixed camera watching a board on the
+    flange (``make_eye_to_hand_scene``; truth T_base_cam, T_flange_board). ``supersample`` 1 renders
+    4x faster with slightly harder edges (tests).
     """
     import cv2
 
     from core.calib.camera_file import KIND, SCHEMA_VERSION, save_camera_calibration
     from core.calib.robot_poses import write_pose_csv_text
     from core.io.atomic import write_json_atomic, write_text_atomic
-    from core.sim.hand_eye_scene import make_hand_eye_scene
+    from core.sim.hand_eye_scene import make_eye_to_hand_scene, make_hand_eye_scene
 
-    if setup != "eye-in-hand":
-        raise InputError("The simulated session is eye-in-hand (sensor on the torch); drop --setup or use eye-in-hand.")
+    if setup not in ("eye-in-hand", "eye-to-hand"):
+        raise InputError(f"Unknown setup '{setup}'; use eye-in-hand or eye-to-hand.")
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    scene = make_hand_eye_scene(seed=seed, n_poses=n_poses, target=target, supersample=supersample)
+    if setup == "eye-in-hand":
+        scene = make_hand_eye_scene(seed=seed, n_poses=n_poses, target=target, supersample=supersample)
+        truth = {"setup": setup, "T_flange_cam": scene.robot.T_flange_cam, "T_base_board": scene.T_base_board,
+                 "T_flange_tcp": scene.robot.T_flange_tcp, "pose_noise_mm": scene.robot.pose_noise_mm,
+                 "pose_noise_deg": scene.robot.pose_noise_deg}
+    else:
+        scene = make_eye_to_hand_scene(seed=seed, n_poses=n_poses, target=target, supersample=supersample)
+        truth = {"setup": setup, "T_base_cam": scene.T_base_cam, "T_flange_board": scene.T_flange_board,
+                 "pose_noise_mm": scene.pose_noise_mm, "pose_noise_deg": scene.pose_noise_deg}
     rows = []
     for k in range(scene.n_poses):
         fr = scene.capture(k)
         name = f"pose_{k + 1:02d}.png"
         cv2.imwrite(str(out / name), fr.image)
         rows.append((name, np.asarray(fr.meta["T_base_flange"])))
-    write_text_atomic(out / "poses.csv", f"# simulated session, pose format {pose_format}\n" + write_pose_csv_text(rows, pose_format))
+    write_text_atomic(out / "poses.csv", f"# simulated {setup} session, pose format {pose_format}\n"
+                      + write_pose_csv_text(rows, pose_format))
     cam_doc = {"schema_version": SCHEMA_VERSION, "kind": KIND, **scene.camera.to_dict(),
                "rms_px": 0.0, "note": "simulator ground-truth intrinsics"}
     save_camera_calibration(out / "camera.json", cam_doc)
-    write_json_atomic(out / "truth.json", {
-        "T_flange_cam": scene.robot.T_flange_cam, "T_base_board": scene.T_base_board,
-        "T_flange_tcp": scene.robot.T_flange_tcp, "pose_noise_mm": scene.robot.pose_noise_mm,
-        "pose_noise_deg": scene.robot.pose_noise_deg})
+    write_json_atomic(out / "truth.json", truth)
     return {"images": out, "poses": out / "poses.csv", "camera": out / "camera.json", "truth": out / "truth.json"}
 
 
@@ -136,7 +145,8 @@ def register_calibrate(sub) -> None:
                    help="torch tip on the flange as x,y,z,a,b,c[,d] in --pose-format (stored for the torch-offset step)")
     p.add_argument("--out", required=True, help="hand-eye file to write (versioned JSON)")
     p.add_argument("--simulate", metavar="DIR", default=None,
-                   help="write a simulated session (images, poses.csv, camera.json) into DIR first and use it")
+                   help="write a simulated session (images, poses.csv, camera.json, truth.json) of --setup into DIR "
+                        "first and use it")
     p.add_argument("--max-uncertainty-mm", type=float, default=None,
                    help="refuse when the estimated 1-sigma position uncertainty of the result exceeds this (mm, default "
                         "0.3)")

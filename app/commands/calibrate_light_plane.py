@@ -39,15 +39,28 @@ def find_views(folder: str | Path) -> tuple[list[tuple[str, Path | None, Path]],
     for name in sorted(set(boards) | set(lasers)):
         if name in lasers:
             views.append((name, boards.get(name), lasers[name]))
+            if name not in boards:
+                notes.append(f"{lasers[name].name}: no {name}_board image (laser off, same pose); used as a single "
+                             "image that shows both the board and the line")
         else:
-            notes.append(f"{boards[name].name}: no {name}_laser image with the same pose; skipped")
+            notes.append(f"{boards[name].name}: no {name}_laser image (laser on, same pose) next to it; skipped")
     views += [(f.stem, None, f) for f in singles]
     views.sort(key=lambda v: v[0])
     return views, notes
 
 
+def named(name: str, message: str) -> str:
+    """``message`` prefixed with the view name unless it already names it."""
+    return message if name and name in message else f"{name}: {message}"
+
+
 def calibrate_from_folder(camera, spec, folder, stripe_params=None, progress=None):
-    """Observe every view of ``folder`` and fit the plane. Returns (fit, observations, failures, notes, views)."""
+    """Observe every view of ``folder`` and fit the plane. Returns (fit, observations, failures, notes, views).
+
+    ``failures`` maps a view name to a message that names the view; poses that the fit left out
+    (their line is not on the plane of the others) are added to it. Raises CalibrationError,
+    listing every view's problem and every unpaired file, when fewer than two views can be used.
+    """
     from core.calib.detect import read_image
     from core.laser.plane import fit_light_plane, observe_view
     from core.progress import report
@@ -62,12 +75,17 @@ def calibrate_from_folder(camera, spec, folder, stripe_params=None, progress=Non
             o, _det = observe_view(camera, spec, laser, board, name=name, stripe_params=stripe_params)
             obs.append(o)
         except (CalibrationError, InputError) as exc:
-            failures[name] = str(exc)
+            failures[name] = named(name, str(exc))
     if len(obs) < 2:
-        detail = "; ".join(f"{n}: {m}" for n, m in failures.items()) or "no usable views"
-        raise CalibrationError(f"Only {len(obs)} of {len(views)} views in {folder} could be used (at least 2 are "
-                               f"needed); nothing was written. {detail}")
+        problems = list(failures.values()) + [n for n in notes if n.endswith("skipped")]
+        if not problems:
+            problems = ["the folder holds no images (PNG, JPEG, BMP or TIFF)"]
+        raise CalibrationError(
+            f"Only {len(obs)} of {len(views)} views in {folder} could be used (at least 2 are needed); nothing was "
+            "written. Each pose needs NAME_board.EXT (laser off) + NAME_laser.EXT (laser on, same pose), or one "
+            "NAME.EXT showing both the board and the line. Problems:\n  - " + "\n  - ".join(problems))
     fit = fit_light_plane(obs, progress=None)
+    failures.update(fit.rejected)
     report(progress, 1.0, "done")
     return fit, obs, failures, notes, views
 
@@ -103,12 +121,13 @@ def _handler(args: argparse.Namespace) -> int:
               f"points from {len(obs)} poses")
         for p in fit.per_pose:
             print(f"  {p['name']}: {p['n_inliers']}/{p['n_points']} points, RMS {p['rms_mm']:.4f} mm, max {p['max_mm']:.4f} mm")
-        for name, msg in failures.items():
+        for msg in failures.values():
             print(f"  not used: {msg}")
         for msg in notes:
             print(f"  note: {msg}")
         for w in fit.warnings:
-            print(f"warning: {w}")
+            if w not in fit.rejected.values():
+                print(f"warning: {w}")
         print(f"written: {args.out}")
     return 0
 
@@ -124,6 +143,8 @@ def register_calibrate(sub) -> None:
     p.add_argument("--out", required=True, metavar="PLANE.json", help="light-plane file to write")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--progress", action="store_true", help="show progress on stderr")
+    from core.laser.plane import CALIB_MAX_WIDTH_PX
+
     add_target_options(p)
-    add_stripe_options(p)
+    add_stripe_options(p, max_width_default=CALIB_MAX_WIDTH_PX)
     p.set_defaults(func=_handler)

@@ -3,7 +3,9 @@
     weldscope calibrate preset-stereo --left DIR --right DIR --pitch-mm 1 --step-mm 0.5 \
         --first-mm -10 --out preset.json
 
-Images sorted by file name are the planes in order: plane i is at y = first + i * step (mm).
+Images sorted by file name are the planes in order: the image at 0-based position i is at
+y = first + i * step (mm). Messages call it "plane i+1 of N (y = ... mm), FILE"; the JSON
+summary identifies planes by their 0-based ``index`` only (see docs/preset-stereo.md).
 ``--simulate DIR`` first renders the simulated "dot-planes" session into DIR/left and DIR/right
 (to try the command without a rig).
 """

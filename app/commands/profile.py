@@ -7,7 +7,10 @@ CSV columns: ``image,u,v,x_mm,y_mm,z_mm,intensity,width_px,flags`` - one row per
 x/y/z in the camera frame (mm); ``--sensor`` adds ``xs_mm,ys_mm,zs_mm`` in the sensor frame
 (docs/laser.md). ``--ply`` writes the points as a PLY cloud: in the camera frame, or with
 ``--step-mm`` as a scan in the sensor frame (image k shifted by k x step along the travel).
-The plane file must come from the same camera calibration (checked).
+The plane file must come from the same camera calibration (checked). The line direction is
+found per image (``--orientation auto``, the default: per column when the line runs closer to
+horizontal, per row otherwise); ``--orientation horizontal`` forces the profile-sensor layout and
+warns when the image's line runs the other way.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import argparse
 import io
 import json
 import sys
+from dataclasses import replace
 
 import numpy as np
 
@@ -48,6 +52,12 @@ def _handler(args: argparse.Namespace) -> int:
         h, w = img.shape[:2]
         cam.check_size((w, h), what=f"image {path}")
         st = extract_stripe(img, params)
+        if params.orientation != "auto" and len(st):
+            other = extract_stripe(img, replace(params, orientation="auto"))
+            if other.orientation != st.orientation:
+                print(f"weldscope profile: warning: {path}: the line runs {other.orientation}ly in this image "
+                      f"({len(other)} points that way, {len(st)} {st.orientation}); --orientation {params.orientation} "
+                      "reads it across the line. Use --orientation auto.", file=sys.stderr)
         prof = reconstruct_profile(cam, lp.plane, st, T)
         if len(prof) == 0:
             print(f"weldscope profile: warning: {path}: no laser line found; no points.", file=sys.stderr)
@@ -94,5 +104,5 @@ def register(subparsers) -> None:
     p.add_argument("--ply", metavar="CLOUD.ply", help="also write the points as a PLY point cloud")
     p.add_argument("--step-mm", type=float, default=None, help="travel per image (mm): assemble a scan (sensor frame)")
     p.add_argument("--json", action="store_true", help="print a summary as JSON")
-    add_stripe_options(p, orientation_default="horizontal")
+    add_stripe_options(p)  # orientation auto: a vertical line is read per row, not as a horizontal feature
     p.set_defaults(func=_handler)

@@ -6,7 +6,8 @@
 JSON: ``{"images": [{"image": PATH, "points": [[u, v, intensity, width_px, flags], ...], ...}]}``,
 one entry per image in the given order; u, v in px (origin at the top-left pixel centre),
 intensity in DN, width_px the stripe's Gaussian sigma across the line, flags a bit set
-(1 saturated, 2 weak, 4 doubled). Images without a line get an empty list and a warning on
+(1 saturated, 2 weak, 4 doubled, 16 edge: the line lies on an intensity step, its centre is pulled).
+Images without a line get an empty list and a warning on
 stderr; the exit code is 1 only when no image has a line.
 """
 from __future__ import annotations
@@ -17,7 +18,8 @@ import sys
 
 
 
-def add_stripe_options(p: argparse.ArgumentParser, orientation_default: str = "auto") -> None:
+def add_stripe_options(p: argparse.ArgumentParser, orientation_default: str = "auto",
+                       max_width_default: float = 4.0) -> None:
     g = p.add_argument_group("stripe detector")
     g.add_argument("--orientation", choices=("auto", "horizontal", "vertical"), default=orientation_default,
                    help="line direction: horizontal = one point per column (profile sensor), vertical = per row, "
@@ -27,7 +29,8 @@ def add_stripe_options(p: argparse.ArgumentParser, orientation_default: str = "a
     g.add_argument("--sigma-px", type=float, default=None,
                    help="Gaussian derivative scale in px (default: from the measured line width)")
     g.add_argument("--min-contrast", type=float, default=8.0, help="smallest line contrast in DN (8-bit scale)")
-    g.add_argument("--max-width-px", type=float, default=4.0, help="widest line sigma in px; wider ridges are rejected")
+    g.add_argument("--max-width-px", type=float, default=max_width_default,
+                   help=f"widest line sigma in px; wider ridges are rejected (default {max_width_default:g})")
     g.add_argument("--all-points", action="store_true",
                    help="every ridge point (several per column where the line is steep or doubled)")
 
@@ -54,19 +57,21 @@ def _handler(args: argparse.Namespace) -> int:
         if rows:
             n_with += 1
         else:
-            print(f"weldscope stripe: warning: {path}: no laser line found (contrast below {args.min_contrast} DN "
-                  "or wider than --max-width-px); check the exposure and that the laser is on.", file=sys.stderr)
+            print(f"weldscope stripe: warning: {path}: no laser line found (no continuous ridge of contrast >= "
+                  f"{args.min_contrast:g} DN and sigma <= {args.max_width_px:g} px across {params.min_run_px}+ columns "
+                  "or rows); check the exposure and that the laser is on.", file=sys.stderr)
         entries.append({"image": str(path), "width": pts.image_size[0], "height": pts.image_size[1],
                         "orientation": pts.orientation, "channel": pts.channel,
                         "sigma_px": pts.meta.get("sigma_px"), "flag_counts": pts.flag_counts(), "points": rows})
     if args.json:
         print(json.dumps({"schema_version": 1, "columns": ["u_px", "v_px", "intensity_dn", "width_px", "flags"],
-                          "flags": {"1": "saturated", "2": "weak", "4": "doubled"}, "images": entries}, indent=2))
+                          "flags": {"1": "saturated", "2": "weak", "4": "doubled", "16": "edge"}, "images": entries}, indent=2))
     else:
         for e in entries:
             fc = e["flag_counts"]
             print(f"{e['image']}: {len(e['points'])} points ({e['orientation']}, {e['channel']}, sigma "
-                  f"{e['sigma_px']} px); flagged: {fc['saturated']} saturated, {fc['weak']} weak, {fc['doubled']} doubled")
+                  f"{e['sigma_px']} px); flagged: {fc['saturated']} saturated, {fc['weak']} weak, {fc['doubled']} doubled, "
+                  f"{fc['edge']} edge")
     return 0 if n_with else 1
 
 

@@ -313,15 +313,38 @@ def _origin_near_top_left(g: np.ndarray) -> np.ndarray:
     return g.reshape(-1, 2).copy()
 
 
-def diagnose_chessboard(grey: np.ndarray, spec: TargetSpec) -> str:
-    """Explain a failed chessboard detection: look for boards of neighbouring sizes."""
-    c, r = spec.cols, spec.rows
+def largest_chessboard(grey: np.ndarray) -> tuple[int, int] | None:
+    """(cols, rows) inner corners of the largest chessboard in view, or None.
+
+    ``findChessboardCornersSB`` with CALIB_CB_LARGER grows a 3x3 seed to the whole board (its
+    meta output has the board's size); a search over nearby sizes would stop at the first
+    sub-board (a 7x5 search on a 9x6 board finds 6x4 inside it)."""
     f = _downscale_factor(grey, 800)
-    tries = [(c + 1, r + 1), (c - 1, r - 1), (c + 1, r), (c, r + 1), (c - 1, r), (c, r - 1)]
-    for cc, rr in tries:
-        if cc < 2 or rr < 2:
+    small = grey if f == 1 else cv2.resize(grey, (grey.shape[1] // f, grey.shape[0] // f), interpolation=cv2.INTER_AREA)
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_LARGER
+    best = None
+    for seed in ((3, 3), (4, 3)):
+        try:
+            ok, _c, meta = cv2.findChessboardCornersSBWithMeta(small, seed, flags)
+        except cv2.error:
             continue
-        if _find_sb(grey, (cc, rr), f, cv2.CALIB_CB_NORMALIZE_IMAGE) is not None:
+        if ok and meta is not None and meta.ndim == 2:
+            size = (int(meta.shape[1]), int(meta.shape[0]))
+            if best is None or size[0] * size[1] > best[0] * best[1]:
+                best = size
+        if best is not None:
+            break
+    return best
+
+
+def diagnose_chessboard(grey: np.ndarray, spec: TargetSpec) -> str:
+    """Explain a failed chessboard detection: the size of the board that is in view, if any."""
+    c, r = spec.cols, spec.rows
+    found = largest_chessboard(grey)
+    if found is not None:
+        lo, hi = sorted(found)
+        cc, rr = (hi, lo) if c >= r else (lo, hi)  # in the same orientation as the requested size
+        if (cc, rr) != (c, r):
             return (
                 f"no {c} x {r} chessboard, but a chessboard with {cc} x {rr} inner corners "
                 f"({cc + 1} x {rr + 1} squares) is in view. Count inner corners (where four squares "

@@ -38,6 +38,15 @@ WARN_PARALLEL_DEG = 5.0
 MAX_RMS_PX = 5.0
 #: warn when the camera sees the plane at less than this angle (deg)
 WARN_TRIANGULATION_DEG = 10.0
+#: a pose's line points must lie on one straight line on the board: points further than this
+#: (px, converted to mm at the board) from the robust line are not the laser line
+LINE_TOL_PX = 3.0
+#: a pose of which fewer than this fraction of line points fit the plane of the other poses is
+#: left out of the fit (not the laser line, or the board moved between its two images)
+MIN_POSE_INLIER_FRACTION = 0.5
+#: widest line sigma (px) accepted in calibration views: on an oblique board close to the
+#: camera the line is broader than on a workpiece (up to ~5 px on the simulated poses)
+CALIB_MAX_WIDTH_PX = 6.0
 
 
 # =========================================================================== plane
@@ -200,31 +209,72 @@ def observe_pose(
     T, rms = board_pose(camera, image_points, object_points)
     poly = board_polygon_px(camera, T, board_extent_mm, inset_mm)
     uv = np.asarray(stripe_uv, float).reshape(-1, 2)
+    label = name or "this view"
     if len(uv) < min_points:
         raise CalibrationError(
-            f"{name}: no laser line was found in the image ({len(uv)} line points). Check that the laser is on "
-            "and crosses the board, and that its line is brighter than the board (reduce the exposure if the "
-            "board is white-saturated).")
+            f"no laser line in {label}: {len(uv)} line points were found, at least {min_points} are needed. Check "
+            "that the laser is on and crosses the board, and that its line is brighter than the board (reduce the "
+            "exposure if the board is white-saturated).")
     inside = polygon_mask(poly, camera.size)
     ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, camera.width - 1)
     vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, camera.height - 1)
     keep = inside[vi, ui]
     if int(keep.sum()) < min_points:
         raise CalibrationError(
-            f"{name}: the laser line does not cross the board (found {len(uv)} line points, "
+            f"the laser line does not cross the board in {label} (found {len(uv)} line points, "
             f"{int(keep.sum())} inside the board; at least {min_points} are needed). Move the board so "
             "that the laser line runs across its printed pattern.")
     pts = points_on_board(camera, T, uv[keep])
     ok = np.all(np.isfinite(pts), axis=1)
+    mm_per_px = float(np.median(pts[ok, 2]) / camera.fx) if ok.any() else float("nan")
+    pb = apply_T(invert_T(T), np.where(ok[:, None], pts, 0.0))[:, :2]
+    # the laser sheet meets the flat board in one straight line: anything else is not the laser
+    if ok.sum() >= 2 and np.isfinite(mm_per_px):
+        on_line = np.zeros(len(pts), bool)
+        on_line[ok] = straight_line_inliers(pb[ok], LINE_TOL_PX * mm_per_px)
+        if int(on_line.sum()) < min_points:
+            raise CalibrationError(
+                f"no laser line in {label}: the {int(ok.sum())} bright points found on the board do not lie on one "
+                f"straight line (at most {int(on_line.sum())} within {LINE_TOL_PX:.0f} px of a line; at least "
+                f"{min_points} are needed). They are board texture or reflections, not the laser: check that the "
+                "laser is on and crosses the board.")
+        ok = on_line
     if keep_on_board is not None and ok.any():
-        pb = apply_T(invert_T(T), pts[ok])
         sel = np.zeros(len(pts), bool)
-        sel[np.nonzero(ok)[0]] = keep_on_board(pb[:, :2], T)
+        sel[np.nonzero(ok)[0]] = keep_on_board(pb[ok], T)
         if int(sel.sum()) >= min_points:
             ok = sel
     pts = pts[ok]
-    mm_per_px = float(np.median(pts[:, 2]) / camera.fx) if len(pts) else float("nan")
     return PoseObservation(name, T, rms, poly, uv[keep][ok], pts, int(len(uv)), mm_per_px=mm_per_px)
+
+
+def straight_line_inliers(xy: np.ndarray, tol: float, n_trials: int = 256, seed: int = 0) -> np.ndarray:
+    """Points (N, 2) within ``tol`` of the best straight line through them (most inliers among
+    lines through random pairs, then refitted by total least squares on its inliers)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    n = len(xy)
+    if n < 2:
+        return np.ones(n, bool)
+    rng = np.random.default_rng(seed)
+    i, j = rng.integers(0, n, (2, n_trials))
+    d = xy[j] - xy[i]
+    ln = np.hypot(d[:, 0], d[:, 1])
+    good = ln > 1e-9
+    if not good.any():
+        return np.ones(n, bool)
+    nrm = np.column_stack([-d[good, 1], d[good, 0]]) / ln[good, None]   # (M, 2) unit normals
+    c = np.sum(nrm * xy[i[good]], axis=1)                                 # (M,)
+    count = (np.abs(xy @ nrm.T - c[None, :]) <= tol).sum(axis=0)
+    best = int(np.argmax(count))
+    inl = np.abs(xy @ nrm[best] - c[best]) <= tol
+    for _ in range(2):
+        if inl.sum() < 2:
+            break
+        p = xy[inl]
+        m = p.mean(axis=0)
+        _u, _s, vt = np.linalg.svd(p - m, full_matrices=False)
+        inl = np.abs((xy - m) @ vt[1]) <= tol
+    return inl
 
 
 def print_edge_filter(spec, margin_mm: float):
@@ -271,6 +321,7 @@ class PlaneFit:
         board_angle_range_deg: the largest angle between two board normals.
         warnings: messages for the technician (alike poses, two poses only, outliers, grazing view).
         triangulation_deg: median angle between the lines of sight and the plane.
+        rejected: poses left out because most of their points did not fit (name -> reason).
         inliers: (n_points,) bool; points: (n_points, 3) mm; pose_index: (n_points,) int.
     """
 
@@ -288,6 +339,8 @@ class PlaneFit:
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     pose_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     triangulation_deg: float = float("nan")
+    #: poses left out of the fit (their line does not lie on the plane of the others): name -> reason
+    rejected: dict = field(default_factory=dict)
 
 
 def check_pose_set(observations: list[PoseObservation]) -> tuple[tuple[float, float], float, list[str]]:
@@ -372,8 +425,32 @@ def fit_light_plane(
 ) -> PlaneFit:
     """Robust least-squares light plane from board poses (see the module docstring).
 
+    A pose of which fewer than MIN_POSE_INLIER_FRACTION of the points fit the plane is left out
+    and the plane refitted without it (``PlaneFit.rejected`` names it, with a warning): its "line"
+    is not the laser (board texture, another light) or the board moved between its two images.
     Raises CalibrationError for too few poses or a degenerate pose set.
     """
+    fit = _fit_light_plane(observations, seed, n_trials, progress)
+    usable = [o for o in observations if o.n_points >= 3]
+    bad = [k for k, p in enumerate(fit.per_pose) if p["n_inliers"] < MIN_POSE_INLIER_FRACTION * p["n_points"]]
+    if not bad or len(usable) - len(bad) < MIN_POSES:
+        return fit
+    rejected = {}
+    for k in bad:
+        p = fit.per_pose[k]
+        rejected[p["name"]] = (
+            f"{p['name']}: only {p['n_inliers']} of {p['n_points']} line points lie on the light plane of the other "
+            "poses, so this is not the laser line (board texture, another light) or the board moved between the "
+            "laser-off and laser-on images; the pose was left out")
+    keep = [o for k, o in enumerate(usable) if k not in set(bad)]
+    fit2 = _fit_light_plane(keep, seed, n_trials, progress)
+    fit2.rejected = rejected
+    fit2.warnings[:0] = list(rejected.values())
+    return fit2
+
+
+def _fit_light_plane(observations: list[PoseObservation], seed: int, n_trials: int,
+                     progress: Progress | None) -> PlaneFit:
     report(progress, 0.0, "checking the pose set")
     spread, angle_range, warnings = check_pose_set(observations)
     usable = [o for o in observations if o.n_points >= 3]
@@ -456,21 +533,23 @@ def observe_view(
     not found, no stripe, stripe not on the board).
     """
     from core.calib.detect import detect_target
-    from core.laser.stripe import StripeParams, extract_stripe
+    from core.laser.stripe import extract_stripe
 
     h, w = laser_image.shape[:2]
     camera.check_size((w, h), what=f"image {name}" if name else "image")
     det = detect_target(board_image if board_image is not None else laser_image, spec, name=name, diagnose=True)
     if not det.found:
         raise CalibrationError(f"{name}: the target ({spec.label()}) was not found: {det.message or 'not detected'}")
-    params = stripe_params or StripeParams(orientation="auto")
+    params = stripe_params or calibration_stripe_params()
     sp = extract_stripe(stripe_image_for(board_image, laser_image), params)
     ip, op = det.image_points, det.object_points
     if board_image is None and len(sp) and len(ip) > 8:
         # one image for both: the line pulls the target points it passes through; leave them out
+        # (near the detected points, and near the straight line through them: the line is not
+        # detected everywhere - dark squares, printed edges - but it pulls the corners there too)
         spacing = _point_spacing_px(ip)
         r = max(4.0, 0.35 * spacing)
-        d = _nearest_distance(ip, sp.uv)
+        d = np.minimum(_nearest_distance(ip, sp.uv), _distance_to_image_line_px(camera, ip, sp.uv))
         keep = d > r
         if keep.sum() >= max(6, len(ip) // 3):
             ip, op = ip[keep], op[keep]
@@ -483,6 +562,31 @@ def observe_view(
                        keep_on_board=print_edge_filter(spec, margin))
     obs.orientation_ambiguous = bool(getattr(det, "orientation_ambiguous", False))
     return obs, det
+
+
+def calibration_stripe_params(**overrides):
+    """Stripe detector settings for light-plane views: automatic orientation, lines up to
+    CALIB_MAX_WIDTH_PX wide (the line on an oblique board near the camera is broad)."""
+    from core.laser.stripe import StripeParams
+
+    kw = {"orientation": "auto", "max_width_px": CALIB_MAX_WIDTH_PX}
+    kw.update(overrides)
+    return StripeParams(**kw).validated()
+
+
+def _distance_to_image_line_px(camera: CameraModel, pts_px: np.ndarray, line_px: np.ndarray) -> np.ndarray:
+    """Approximate distance (px) of image points to the straight line (in undistorted image
+    coordinates: the laser sheet meets the flat board in a straight 3-D line) through the points
+    ``line_px``; inf when those do not form a line."""
+    if len(line_px) < MIN_POINTS_PER_POSE:
+        return np.full(len(pts_px), np.inf)
+    q = camera.normalize(line_px) * camera.fx
+    inl = straight_line_inliers(q, LINE_TOL_PX)
+    if inl.sum() < MIN_POINTS_PER_POSE:
+        return np.full(len(pts_px), np.inf)
+    m = q[inl].mean(axis=0)
+    _u, _s, vt = np.linalg.svd(q[inl] - m, full_matrices=False)
+    return np.abs((camera.normalize(pts_px) * camera.fx - m) @ vt[1])
 
 
 def _point_spacing_px(pts: np.ndarray) -> float:

@@ -57,6 +57,8 @@ def light_plane_dict(
     """The JSON document of a light-plane fit (see docs/laser.md)."""
     poses = []
     for o in observations or []:
+        if o.name in fit.rejected:
+            continue  # left out of the fit (listed under "rejected_poses")
         pp = next((p for p in fit.per_pose if p["name"] == o.name), {})
         poses.append({"name": o.name, "T_cam_board": np.asarray(o.T_cam_board).tolist(),
                       "reprojection_rms_px": float(o.reprojection_rms_px), "n_points": o.n_points,
@@ -79,6 +81,7 @@ def light_plane_dict(
                          "board_angle_range_deg": fit.board_angle_range_deg,
                          "triangulation_deg": fit.triangulation_deg},
         "poses": poses,
+        "rejected_poses": dict(fit.rejected),
         "target": target or {},
         "warnings": list(fit.warnings),
         "units": {"normal": "unit vector, camera frame", "distance_mm": "mm", "residuals": "mm, point to plane",

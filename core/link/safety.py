@@ -9,7 +9,11 @@ the pipeline's measurement and the time:
 * **stale** data: a measurement older than ``max_age_s`` when its turn comes is sent as hold
   with the watchdog flag (bit3), never as a fresh value.
 * **watchdog** (bit3 + hold) frames at the heartbeat rate while tracking is active and no
-  measurement arrived for ``watchdog_s`` (the pipeline stalled).
+  measurement arrived for ``watchdog_s`` (the pipeline stalled); their ``t_us`` repeats the
+  capture time of the newest measurement sent (0 before the first), so ``t_us`` never
+  decreases over offset frames.
+* the age is judged when the line has room for the frame (``core.link.serial_link``), i.e.
+  at write time, not when the measurement was taken off the queue.
 * **clamp** (bit2, still valid): |dy| above ``max_offset_mm`` is cut to it; a change against
   the last valid value sent faster than ``max_rate_mm_s`` (over the capture-time difference)
   is cut to that rate.
@@ -93,8 +97,16 @@ class SafetyGate:
         return (OffsetFrame(TYPE_OFFSET, 0, t_us, int(round(dy * 1000)), dz, q, flags),
                 "clamped" if flags & FLAG_CLAMPED else "valid")
 
+    def stale(self, m: Measurement, t_us: int) -> OffsetFrame:
+        """Hold + watchdog frame for a measurement that must not be used (too old, or captured
+        before a frame already sent)."""
+        q = int(round(max(0.0, min(1.0, m.confidence)) * 100))
+        return OffsetFrame(TYPE_OFFSET, 0, t_us, 0, 0, q, FLAG_HOLD | FLAG_WATCHDOG)
+
     def watchdog(self, t_us: int) -> OffsetFrame:
-        """Hold frame sent while the pipeline is stalled."""
+        """Hold frame sent while the pipeline is stalled. ``t_us``: the capture time of the newest
+        measurement already sent (the link passes it), so that t_us never decreases over offset
+        frames and the data age keeps growing while the pipeline is silent."""
         return OffsetFrame(TYPE_OFFSET, 0, t_us, 0, 0, 0, FLAG_HOLD | FLAG_WATCHDOG)
 
     def heartbeat(self, t_us: int) -> OffsetFrame:

@@ -50,7 +50,11 @@ def denoise(img: np.ndarray, noise_kind: str = "gaussian", method: str = "auto",
         img: grey uint8/uint16 region.
         noise_kind: from ``core.seam.noise_type.identify_noise`` ("gaussian", "salt_pepper", "none").
         method: "auto" (matched to ``noise_kind``), "bilateral", "gaussian", "median" or "none".
+
+    An empty region (e.g. an ROI outside the image) is returned as it is.
     """
+    if img.size == 0:
+        return img
     if method == "auto":
         if noise_kind == "salt_pepper":
             return bilateral(median(img, params), params)

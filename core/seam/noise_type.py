@@ -79,7 +79,8 @@ def identify_noise(image: np.ndarray, rect: tuple[int, int, int, int] | None = N
     frac = float(impulses.mean())
     if sigma > 1e-6:
         z = hh.ravel() / max(float(hh.std()), 1e-6)
-        kurt = float(np.mean(z ** 4) - 3.0)
+        z *= z  # z^2 (a float power ** 4 costs several times more than two products)
+        kurt = float(np.mean(z * z) - 3.0)
     else:
         kurt = 0.0
     if frac > IMPULSE_FRACTION_MIN:

@@ -123,7 +123,30 @@ class SeamPipeline:
         self.search_roi: Rect | None = self.config.search_roi
         self._last_roi2: Rect | None = None
         self._arc_ref: list[float] = []
+        self._work: np.ndarray | None = None   # denoised regions (only those are ever read)
+        self._checked_shape: tuple | None = None
         self.frames = 0
+
+    # ------------------------------------------------------------------ checks
+    def check_rois(self, shape: tuple[int, ...]) -> None:
+        """Raise InputError when a set ROI does not lie inside an image of ``shape`` (H, W[, C]).
+
+        ROIs given by hand (``--arc-roi``, ``--search-roi``, the sensor's kept ROIs) are set
+        once per sensor; one outside the image means the wrong sensor or a typing error."""
+        H, W = shape[:2]
+        for name, r, min_wh in (("arc ROI (--arc-roi)", self.arc_roi, (8, 8)),
+                                ("seam search band (--search-roi)", self.search_roi, (WIN_W, WIN_H))):
+            if r is None:
+                continue
+            x, y, w, h = (int(v) for v in r)
+            if x < 0 or y < 0 or x + w > W or y + h > H:
+                raise InputError(f"The {name} {x},{y},{w},{h} (x,y,w,h px) does not lie inside the {W} x {H} px "
+                                 f"image: it needs 0 <= x, x + w <= {W}, 0 <= y, y + h <= {H}. Give ROIs for this "
+                                 "camera's image size, or leave them out to locate them automatically.")
+            if w < min_wh[0] or h < min_wh[1]:
+                raise InputError(f"The {name} {x},{y},{w},{h} is smaller than {min_wh[0]} x {min_wh[1]} px "
+                                 "(the least the pipeline works on); give a larger one or leave it out.")
+        self._checked_shape = tuple(shape[:2])
 
     # ------------------------------------------------------------------ set-up
     def setup(self, image: np.ndarray) -> tuple[Rect, Rect | None]:
@@ -149,9 +172,11 @@ class SeamPipeline:
     def _scan_for_band(self, gray: np.ndarray) -> Rect | None:
         c = self.config
         H, W = gray.shape
-        ax, ay, aw, ah = self.arc_roi
+        ax, ay, aw, ah = clip_rect(self.arc_roi, gray.shape)
         y0 = max(0, ay)  # the seam meets the pool below the arc's top
         full = band_rect((0, y0, W, H - y0), gray.shape)
+        if full[2] < WIN_W or full[3] < WIN_H or aw <= 0 or ah <= 0:
+            return None
         g = denoise(gray[full[1]:full[1] + full[3], full[0]:full[0] + full[2]], identify_noise(gray).kind, c.denoise)
         work = gray.copy()
         work[full[1]:full[1] + full[3], full[0]:full[0] + full[2]] = g
@@ -204,7 +229,10 @@ class SeamPipeline:
 
         t0 = time.perf_counter()
         if self.arc_roi is None or self.search_roi is None:
-            self.setup(gray)
+            try:
+                self.setup(gray)
+            except InputError as exc:  # e.g. the arc is not lit yet: hold, try again next frame
+                return hold(f"set-up: {exc}")
             t0 = lap("setup", t0)
             if stages is not None:
                 stages["setup"] = True
@@ -212,6 +240,12 @@ class SeamPipeline:
             return hold("set-up: no seam found yet (the search band is not set)")
         arc_roi = clip_rect(self.arc_roi, gray.shape)
         band = band_rect(self.search_roi, gray.shape)
+        H, W = gray.shape[:2]
+        if arc_roi[2] < 8 or arc_roi[3] < 8:
+            return hold(f"arc ROI {tuple(self.arc_roi)} lies outside the {W} x {H} px image")
+        if band[2] < WIN_W or band[3] < WIN_H:
+            return hold(f"seam search band {tuple(self.search_roi)} lies outside the {W} x {H} px image "
+                        "(or is smaller than one window)")
 
         # --- search region for ROI2 (adaptive: around the last ROI2 when there is one)
         if self._last_roi2 is not None:
@@ -227,9 +261,19 @@ class SeamPipeline:
         # --- noise type and matched denoising (regions only)
         noise: NoiseEstimate = identify_noise(gray, search)
         t0 = lap("noise", t0)
-        work = gray.copy()
-        for (x, y, w, h) in (arc_roi, _grow(search, 24, gray.shape)):
-            work[y:y + h, x:x + w] = denoise(gray[y:y + h, x:x + w], noise.kind, c.denoise)
+        # only the denoised regions of ``work`` are read below (ROI1; the search region with the
+        # margins of the descriptors and of the seam point), so no whole-frame copy is made
+        work = self._work
+        if work is None or work.shape != gray.shape or work.dtype != gray.dtype:
+            work = self._work = np.empty_like(gray)
+
+        def denoise_into(r: Rect) -> None:
+            x, y, w, h = r
+            if w > 0 and h > 0:
+                work[y:y + h, x:x + w] = denoise(gray[y:y + h, x:x + w], noise.kind, c.denoise)
+
+        denoise_into(arc_roi)
+        denoise_into(_grow(search, 24, gray.shape))
         t0 = lap("denoise", t0)
 
         # --- arc centreline
@@ -245,6 +289,7 @@ class SeamPipeline:
         # --- ROI2
         roi, maps = seam_roi(work, search, self.model, c.lbp_max_dist_px)
         if not roi.ok and search != band:
+            denoise_into(_grow(band, 24, gray.shape))  # the whole band, denoised like the rest
             roi, maps = seam_roi(work, band, self.model, c.lbp_max_dist_px)
             if stages is not None:
                 stages["search"] = band

@@ -47,9 +47,15 @@ def _crop_with_margin(gray: np.ndarray, rect: Rect, m: int = 1) -> np.ndarray:
     """float32 crop of ``rect`` plus ``m`` px of context (edge-replicated outside the image)."""
     x, y, w, h = rect
     H, W = gray.shape[:2]
+    if x - m >= 0 and y - m >= 0 and x + w + m <= W and y + h + m <= H:  # the usual case: a plain slice
+        return gray[y - m:y + h + m, x - m:x + w + m].astype(np.float32)
     ys = np.clip(np.arange(y - m, y + h + m), 0, H - 1)
     xs = np.clip(np.arange(x - m, x + w + m), 0, W - 1)
     return gray[np.ix_(ys, xs)].astype(np.float32)
+
+
+#: bin index modulo NBINS for floor(t) + 1, t in [-0.5, 18): a table lookup is ~4x cheaper than %
+_BIN_MOD = (np.arange(-1, 2 * NBINS + 2) % NBINS).astype(np.int32)
 
 
 # ----------------------------------------------------------------------------- HOG
@@ -63,11 +69,16 @@ def hog_block_grid(gray: np.ndarray, rect: Rect) -> np.ndarray:
     gx = a[1:-1, 2:] - a[1:-1, :-2]
     gy = a[2:, 1:-1] - a[:-2, 1:-1]
     mag, ang = cv2.cartToPolar(gx, gy, angleInDegrees=True)  # ang in [0, 360)
-    binf = np.mod(ang, np.float32(180.0)) * np.float32(NBINS / 180.0) - np.float32(0.5)
+    # unsigned orientation: bin position t = ang * 9 / 180 - 0.5 taken modulo 9 (an angle of
+    # a + 180 deg lands on the same bins as a)
+    binf = ang * np.float32(NBINS / 180.0)
+    binf -= np.float32(0.5)
     b0f = np.floor(binf)
     f1 = binf - b0f
-    b0 = b0f.astype(np.int32) % NBINS
-    b1 = (b0 + 1) % NBINS
+    bi = b0f.astype(np.int32)
+    bi += 1
+    b0 = _BIN_MOD[bi]
+    b1 = _BIN_MOD[bi + 1]
     ncy, ncx = h // CELL, w // CELL
     cell = _cell_index(h, w)
     n = ncy * ncx * NBINS

@@ -1,9 +1,20 @@
 """A live tracking session: source -> seam pipeline -> offset link (+ recording), one thread.
 
 Shared by ``weldscope track`` (headless) and the Inspect > Seam tracking page, so both behave
-the same. The session thread reads a frame, stamps its capture time, runs the pipeline and
-hands the measurement to the link (``SerialLink.submit`` never blocks); the link sends from its
-own thread. Recording runs in a third thread behind a bounded queue: frames it cannot keep up
+the same. The session thread reads a frame, maps its capture time to the link's clock, runs the
+pipeline and hands the measurement to the link (``SerialLink.submit`` never blocks); the link
+sends from its own thread.
+
+Capture time (``CaptureClock``): for a source on a live clock (a camera, a real-time simulator
+or replay) the frame's own ``t_s`` is mapped onto ``time.perf_counter`` by the tightest offset
+seen so far (a frame cannot be read before it was captured), so time the frame spent in the
+driver, in rendering or waiting behind a slow pipeline counts in the stale check and in the
+latency; a constant delay (the same for every frame) cannot be seen this way. A source that is
+not real-time (``realtime=False``: frames as fast as they can be made, ``t_s`` is simulated
+time) is stamped when it is read. A jump of the apparent delay by more than ``resync_s``
+(0.45 s) is taken as the source's clock re-anchoring (real-time replays and the simulator do
+so after falling 0.5 s behind): that frame keeps the old mapping (it goes out as stale) and the
+mapping restarts on it (counted in ``clock_resyncs``). Recording runs in a third thread behind a bounded queue: frames it cannot keep up
 with are dropped from the recording (counted), never from tracking; results and every frame
 sent on the link are always recorded (they are small).
 
@@ -20,6 +31,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from core.errors import WeldscopeError
 from core.frame import Frame
 from core.link.safety import Measurement
 from core.seam.pipeline import SeamPipeline, SeamResult
@@ -75,6 +87,32 @@ class _Recorder:
                 self.error = str(exc)
 
 
+class CaptureClock:
+    """Maps a source's frame times ``t_s`` (s since its stream start) to ``time.perf_counter``.
+
+    ``capture(t_s, t_read)``: the frame's capture time on the perf_counter clock, never after
+    ``t_read`` (when the frame was read). See the module docstring."""
+
+    def __init__(self, live: bool = True, resync_s: float = 0.45) -> None:
+        self.live = live
+        self.resync_s = resync_s
+        self.offset: float | None = None
+        self.resyncs = 0
+
+    def capture(self, t_s: float | None, t_read: float) -> float:
+        if not self.live or t_s is None or not np.isfinite(t_s):
+            return t_read
+        d = t_read - float(t_s)
+        if self.offset is None or d < self.offset:
+            self.offset = d  # the tightest bound: this frame arrived with the least delay yet
+            return t_read
+        t_cap = float(t_s) + self.offset
+        if d - self.offset > self.resync_s:
+            self.offset = d  # the source's clock jumped: this frame stays late, the next ones map anew
+            self.resyncs += 1
+        return t_cap
+
+
 def _reason_key(reason: str) -> str:
     """Group hold reasons: "low confidence 0.30 (seam point: ...)" -> "low confidence (seam point)"."""
     if not reason:
@@ -113,6 +151,13 @@ class SessionSummary:
     setup_ms: float | None = None           #: one-time ROI set-up before the first frame
     pipeline_cpu_p50_ms: float | None = None  #: CPU time per frame (independent of other load)
     pipeline_cpu_p99_ms: float | None = None
+    source_delay_p50_ms: float | None = None  #: frame read minus mapped capture time
+    source_delay_p99_ms: float | None = None
+    clock_resyncs: int = 0
+    stale: int = 0                            #: offsets sent as hold because they were too old
+    dropped_blocked: int = 0                  #: measurements not sent: the line took no data
+    controller_silences: int = 0              #: times the controller stopped acknowledging
+    unacknowledged: int = 0                   #: frames no acknowledgement covered
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -147,7 +192,9 @@ class TrackingSession:
         self._times: list[float] = []
         self._cpu: list[float] = []
         self._errors: list[float] = []
+        self._delays: list[float] = []
         self._reasons: dict[str, int] = {}
+        self.clock = CaptureClock(live=bool(getattr(source, "realtime", True)))
         self.processed = self.valid = self.held = 0
         self.summary: SessionSummary | None = None
         self.setup_ms: float | None = None
@@ -225,13 +272,22 @@ class TrackingSession:
         next_t = t_start
         i = 0
         pending = None
-        if self.pipeline.arc_roi is None or self.pipeline.search_roi is None:
-            # one-time set-up (ROI1, search band) before the clock runs: not a per-frame cost
+        pending_t = None
+        if self.pipeline.arc_roi is None or self.pipeline.search_roi is None or self.pipeline._checked_shape is None:
+            # the ROIs given must fit the image; one-time set-up (ROI1, search band) before the
+            # clock runs: not a per-frame cost (a frame where it fails - the arc not lit yet - is
+            # held and the set-up is tried again on the next)
             pending = self.source.read()
+            pending_t = time.perf_counter()
             if pending is not None:
+                self.pipeline.check_rois(pending.image.shape)  # InputError: the ROIs do not fit
                 t0 = time.perf_counter()
-                self.pipeline.setup(pending.image)
-                self.setup_ms = (time.perf_counter() - t0) * 1e3
+                try:
+                    if self.pipeline.arc_roi is None or self.pipeline.search_roi is None:
+                        self.pipeline.setup(pending.image)
+                        self.setup_ms = (time.perf_counter() - t0) * 1e3
+                except WeldscopeError:
+                    pass
             if link is not None:
                 link.set_active(True)
             t_start = next_t = time.perf_counter()
@@ -243,12 +299,14 @@ class TrackingSession:
                         time.sleep(next_t - now)
                     next_t = max(next_t + period, time.perf_counter() - period)
                 if pending is not None:
-                    frame, pending = pending, None
+                    frame, pending, t_read = pending, None, pending_t
                 else:
                     frame = self.source.read()
+                    t_read = time.perf_counter()
                 if frame is None:
                     break
-                t_cap = time.perf_counter()
+                t_cap = self.clock.capture(frame.t_s, t_read)
+                self._delays.append((t_read - t_cap) * 1e3)
                 res = self.pipeline.process(frame, keep_stages=self._want_stages(i))
                 if link is not None:
                     link.submit(Measurement(t_cap, res.valid, res.deviation_mm, res.confidence, None, frame.index))
@@ -294,7 +352,7 @@ class TrackingSession:
             frames_processed=self.processed, valid=self.valid, held=self.held,
             sent=ls.sent if ls else 0, sent_valid=ls.offsets_valid if ls else 0, sent_held=ls.holds if ls else 0,
             heartbeats=ls.heartbeats if ls else 0, watchdog=ls.watchdog if ls else 0, clamped=ls.clamped if ls else 0,
-            dropped_by_link=(ls.dropped_queue + ls.dropped_disconnected) if ls else 0,
+            dropped_by_link=(ls.dropped_queue + ls.dropped_disconnected + ls.dropped_blocked) if ls else 0,
             link_disconnects=ls.disconnects if ls else 0, acks=ls.acks if ls else 0,
             pipeline_p50_ms=float(np.percentile(t, 50)) if t is not None else None,
             pipeline_p99_ms=float(np.percentile(t, 99)) if t is not None else None,
@@ -307,4 +365,9 @@ class TrackingSession:
             hold_reasons=dict(self._reasons), setup_ms=self.setup_ms,
             pipeline_cpu_p50_ms=float(np.percentile(self._cpu, 50)) if self._cpu else None,
             pipeline_cpu_p99_ms=float(np.percentile(self._cpu, 99)) if self._cpu else None,
+            source_delay_p50_ms=float(np.percentile(self._delays, 50)) if self._delays else None,
+            source_delay_p99_ms=float(np.percentile(self._delays, 99)) if self._delays else None,
+            clock_resyncs=self.clock.resyncs,
+            stale=ls.stale if ls else 0, dropped_blocked=ls.dropped_blocked if ls else 0,
+            controller_silences=ls.silences if ls else 0, unacknowledged=ls.unacknowledged if ls else 0,
         )

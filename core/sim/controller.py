@@ -15,6 +15,9 @@ counts everything (``stats()``). ``seqs`` optionally keeps every received sequen
 """
 from __future__ import annotations
 
+import errno
+import os
+import select
 import threading
 import time
 from dataclasses import dataclass
@@ -48,8 +51,12 @@ class ControllerStats:
 def _open_serial(port: str, baud: int):
     import serial
 
-    # non-blocking writes: acknowledgements wait in ``_pending`` when the line is busy
+    # the descriptor is used directly (non-blocking, select): acknowledgements wait in
+    # ``_pending`` while the line is busy, and nothing ever spins or blocks on it
     return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0)
+
+
+_RETRY = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 
 
 class VirtualController:
@@ -64,11 +71,12 @@ class VirtualController:
         ack: send an acknowledgement for every frame.
         keep_seqs: remember every sequence number received (memory grows; tests only).
         reconnect_s: period of reopen attempts.
+        dump: keep every chunk read as (time.time(), bytes) in ``self.chunks`` (diagnosis).
     """
 
     def __init__(self, port: str, baud: int = 115200, framing: str = "binary", gain: float = 0.4,
                  max_step_mm: float = 0.1, scene=None, ack: bool = True, keep_seqs: bool = False,
-                 reconnect_s: float = 0.1, opener=None) -> None:
+                 reconnect_s: float = 0.1, opener=None, dump: bool = False) -> None:
         self.port, self.baud, self.framing = port, baud, framing
         self.gain, self.max_step_mm = gain, max_step_mm
         self.scene = scene
@@ -84,7 +92,9 @@ class VirtualController:
         self._status = 0
         self._decoder = StreamDecoder(framing)
         self._pending = bytearray()
+        self._fd: int | None = None
         self.acks_dropped = 0
+        self.chunks: list[tuple[float, bytes]] | None = [] if dump else None
 
     def start(self) -> "VirtualController":
         if self._thread is None:
@@ -116,7 +126,7 @@ class VirtualController:
     # ------------------------------------------------------------------ thread
     def _close(self) -> None:
         self._pending = bytearray()
-        ser, self._ser = self._ser, None
+        ser, self._ser, self._fd = self._ser, None, None
         if ser is not None:
             try:
                 ser.close()
@@ -130,6 +140,14 @@ class VirtualController:
             if self._ser is None:
                 try:
                     self._ser = self._opener(self.port, self.baud)
+                    self._fd = None
+                    try:
+                        fd = self._ser.fileno()
+                        if isinstance(fd, int) and fd >= 0:
+                            os.set_blocking(fd, False)
+                            self._fd = fd
+                    except Exception:  # noqa: BLE001 - not a descriptor (test doubles)
+                        self._fd = None
                     self._decoder = StreamDecoder(self.framing)
                     with self._lock:
                         self._s.connected = True
@@ -140,7 +158,7 @@ class VirtualController:
                     self._stop.wait(self.reconnect_s)
                     continue
             try:
-                data = self._ser.read(max(1, self._ser.in_waiting))
+                data = self._read()
             except Exception as exc:  # noqa: BLE001 - the port vanished
                 with self._lock:
                     self._s.last_error = str(exc)
@@ -150,6 +168,8 @@ class VirtualController:
             if not data:
                 self._flush_acks()
                 continue
+            if self.chunks is not None:
+                self.chunks.append((time.time(), bytes(data)))
             crc_before = self._decoder.crc_errors
             frames = self._decoder.feed(data)
             with self._lock:
@@ -171,16 +191,44 @@ class VirtualController:
                     self._pending += b"".join(acks)
             self._flush_acks()
 
+    def _read(self) -> bytes:
+        """What arrived within 20 ms (waiting also for room to send pending acknowledgements)."""
+        fd = self._fd
+        if fd is None:
+            return self._ser.read(max(1, self._ser.in_waiting))
+        r, _, _ = select.select([fd], [fd] if self._pending else [], [], 0.02)
+        if not r:
+            return b""
+        try:
+            data = os.read(fd, 65536)
+        except OSError as exc:
+            if exc.errno in _RETRY:
+                return b""
+            raise
+        if not data:
+            raise OSError(errno.EIO, "the port reports data but returned none (disconnected)")
+        return data
+
     def _flush_acks(self) -> None:
-        """Write what the line takes of the waiting acknowledgements (never blocks)."""
-        if self._pending and self._ser is not None:
-            try:
+        """Write what the line takes of the waiting acknowledgements (never blocks, never spins:
+        a full line leaves them in ``_pending`` for the next round)."""
+        if not self._pending or self._ser is None:
+            return
+        try:
+            if self._fd is None:
                 n = self._ser.write(bytes(self._pending))
-                del self._pending[:n or 0]
-            except Exception as exc:  # noqa: BLE001
-                with self._lock:
-                    self._s.last_error = str(exc)
-                self._close()
+            else:
+                try:
+                    n = os.write(self._fd, bytes(self._pending))
+                except OSError as exc:
+                    if exc.errno not in _RETRY:
+                        raise
+                    n = 0
+            del self._pending[:n or 0]
+        except Exception as exc:  # noqa: BLE001
+            with self._lock:
+                self._s.last_error = str(exc)
+            self._close()
 
     def _handle(self, f: OffsetFrame) -> None:
         with self._lock:
@@ -297,3 +345,41 @@ class PtyPair:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m core.sim.controller PORT [--framing F] [--seconds S] [--dump FILE]``: a stand-alone
+    simulated controller on a port (e.g. one end of a socat pty pair), acknowledging every frame;
+    prints its counters as JSON when it ends (after S seconds, Ctrl-C or SIGTERM). ``--dump``
+    pickles every chunk read as [(time, bytes), ...] for offline decoding."""
+    import argparse
+    import json
+    import pickle
+    import signal
+
+    ap = argparse.ArgumentParser(prog="python -m core.sim.controller", description=main.__doc__.splitlines()[0])
+    ap.add_argument("port")
+    ap.add_argument("--framing", choices=("binary", "ascii"), default="binary")
+    ap.add_argument("--baud", type=int, default=115200)
+    ap.add_argument("--seconds", type=float, default=3600.0)
+    ap.add_argument("--dump", help="pickle file for the received chunks")
+    a = ap.parse_args(argv)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    ctl = VirtualController(a.port, a.baud, a.framing, dump=bool(a.dump)).start()
+    try:
+        stop.wait(a.seconds)
+    except KeyboardInterrupt:
+        pass
+    ctl.stop()
+    if a.dump:
+        with open(a.dump, "wb") as fh:
+            pickle.dump(ctl.chunks or [], fh)
+    print(json.dumps({**ctl.stats().__dict__, "acks_dropped": ctl.acks_dropped}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -324,3 +324,109 @@ def corner_observations(
         Tb.append(scene.T_reported[k])
         objs.append(obj)
     return Tb, img, objs
+
+
+# ----------------------------------------------------------------------------- eye-to-hand
+@dataclass
+class EyeToHandScene:
+    """Eye-to-hand: the camera fixed in the cell at ``T_base_cam``, the board held by the flange at
+    ``T_flange_board``; the robot turns the board through the requested moves in front of the camera.
+
+    Same interface as ``HandEyeScene`` where the calibration needs it (``camera``, ``spec``,
+    ``n_poses``, ``T_true``, ``T_reported``, ``T_cam_board(k)``, ``capture(k)``), so
+    ``corner_observations`` works on it. ``capture(k)`` frames carry ``meta["T_base_flange"]`` (the
+    reported pose) and ``meta["truth"]`` = {"T_base_cam", "T_flange_board", "T_base_flange" (true),
+    "T_cam_board", "corners_px", "pose_index"}.
+    """
+
+    camera: CameraModel
+    spec: TargetSpec
+    T_base_cam: np.ndarray
+    T_flange_board: np.ndarray
+    requests: list[pose_diversity.PoseRequest]
+    T_true: list[np.ndarray]
+    T_reported: list[np.ndarray]
+    pose_noise_mm: float = 0.1
+    pose_noise_deg: float = 0.02
+    seed: int = 0
+    read_noise_dn: float = 1.5
+    blur_sigma_px: float = 0.6
+    supersample: int = 2
+    name: str = "hand-eye-fixed-camera"
+
+    @property
+    def n_poses(self) -> int:
+        return len(self.T_true)
+
+    def T_cam_board(self, k: int) -> np.ndarray:
+        return invert_T(self.T_base_cam) @ self.T_true[k] @ self.T_flange_board
+
+    def capture(self, k: int) -> Frame:
+        Tcb = self.T_cam_board(k)
+        img, truth = render_board(
+            self.camera, Tcb, self.spec, rng=np.random.default_rng([self.seed, 2, k]), supersample=self.supersample,
+            read_noise_dn=self.read_noise_dn, blur_sigma_px=self.blur_sigma_px, background="room",
+        )
+        meta = {
+            "source": "sim", "scene": self.name, "T_base_flange": self.T_reported[k].tolist(), "pose_index": k,
+            "truth": {"T_base_cam": self.T_base_cam.tolist(), "T_flange_board": self.T_flange_board.tolist(),
+                      "T_base_flange": self.T_true[k].tolist(), "T_cam_board": Tcb.tolist(),
+                      "corners_px": truth["corners_px"].tolist(), "pose_index": k},
+        }
+        return Frame(index=k, t_s=float(k), image=img, meta=meta)
+
+
+def make_eye_to_hand_scene(
+    seed: int = 0,
+    n_poses: int = 12,
+    target: str | TargetSpec = DEFAULT_SIM_TARGET,
+    camera: CameraModel | None = None,
+    pose_noise_mm: float = 0.1,
+    pose_noise_deg: float = 0.02,
+    fill: float = 0.6,
+    requests: list[pose_diversity.PoseRequest] | None = None,
+    supersample: int = 2,
+    recentre_mm: float = 15.0,
+) -> EyeToHandScene:
+    """A camera looking down at the cell from 900 mm, the board on a 40 mm bracket on the flange
+    (tool pointing up at the camera), turned through the requested moves about the board centre.
+
+    ``recentre_mm``: random shift of the board (and flange) per pose (sigma per axis, base frame),
+    halved until the board stays in view, as for ``make_hand_eye_scene``.
+    """
+    from core.camera import look_at, rot_x
+
+    spec = target if isinstance(target, TargetSpec) else find_target(target)
+    cam = camera or CameraModel.paper_default()
+    rob = VirtualRobot(pose_noise_mm=pose_noise_mm, pose_noise_deg=pose_noise_deg)
+    T_base_cam = look_at([700.0, 300.0, 900.0], [700.0, 300.0, 0.0], up=(1, 0, 0))
+    c_board = spec.object_points().mean(axis=0)
+    T_flange_board = make_T(rot_x(math.pi) @ rot_z(0.2), [12.0, -8.0, 40.0]) @ make_T(np.eye(3), -c_board)
+    x0, y0, x1, y1 = spec.pattern_extent_mm()
+    dist = cam.fx * max((x1 - x0) / cam.width, (y1 - y0) / cam.height) / fill
+    T_cam_board0 = make_T(np.eye(3), [0.0, 0.0, dist]) @ make_T(np.eye(3), -c_board)
+    T_f0 = T_base_cam @ T_cam_board0 @ invert_T(T_flange_board)
+    pivot = apply_T(T_base_cam @ T_cam_board0, c_board)
+    reqs = requests if requests is not None else pose_diversity.plan_requests(n_poses)
+    T_true, T_rep = [], []
+    for r in reqs:
+        T0 = pose_diversity.apply_request(T_f0, r, pivot)
+        if not pose_in_view(cam, spec, invert_T(T_base_cam) @ T0 @ T_flange_board, border_px=4.0):
+            raise ValueError(f"eye-to-hand scene: request {r.index + 1} {r.rot_deg} turns the board out of view")
+        T = T0
+        if recentre_mm > 0 and any(r.rot_deg):
+            off = np.random.default_rng([seed, 4, r.index]).normal(0.0, recentre_mm, 3)
+            for _ in range(4):
+                T = T0.copy()
+                T[:3, 3] += off
+                if pose_in_view(cam, spec, invert_T(T_base_cam) @ T @ T_flange_board, border_px=4.0):
+                    break
+                off = off / 2
+            else:
+                T = T0
+        rob.check_reach(T)
+        T_true.append(T)
+        T_rep.append(perturb_pose(T, np.random.default_rng([seed, 1, r.index]), pose_noise_mm, pose_noise_deg))
+    return EyeToHandScene(camera=cam, spec=spec, T_base_cam=T_base_cam, T_flange_board=T_flange_board,
+                          requests=list(reqs), T_true=T_true, T_reported=T_rep, pose_noise_mm=pose_noise_mm,
+                          pose_noise_deg=pose_noise_deg, seed=seed, supersample=supersample)

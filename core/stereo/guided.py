@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
-from core.stereo.surface import lowess_2d
+from core.stereo.surface import Neighbourhoods, lowess_2d
 
 
 @dataclass
@@ -95,8 +96,12 @@ def guided_pairs(
     pts = np.concatenate([sl, cand])
     is_seed = np.concatenate([np.ones(len(sl), bool), np.zeros(len(cand), bool)])
     par = sr - sl
-    px = lowess_2d(sl, par[:, 0], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px)
-    py = lowess_2d(sl, par[:, 1], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px)
+    # both components of the field share the seeds' neighbourhoods: search them once
+    nb = Neighbourhoods.build(cKDTree(sl), pts, max(cfg.field_min_points, 3), len(sl), cfg.field_window_px)
+    px = lowess_2d(sl, par[:, 0], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px,
+                   nbrs=nb)
+    py = lowess_2d(sl, par[:, 1], pts, cfg.field_window_px, cfg.field_min_points, max_gap_mm=cfg.field_max_gap_px,
+                   nbrs=nb)
     ok = np.isfinite(px) & np.isfinite(py)
     pts, is_seed, pred = pts[ok], is_seed[ok], pts[ok] + np.column_stack([px[ok], py[ok]])
     if len(pts) == 0:

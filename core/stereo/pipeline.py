@@ -43,6 +43,7 @@ from core.stereo.descriptor import colour6, surf64
 from core.stereo.detectors import DetectorConfig, Keypoints, detect, make_cv_detectors
 from core.stereo.guided import GuidedConfig, guided_pairs
 from core.stereo.matching import Matches, match_ratio
+from core.stereo.plausibility import PoolLimits, calibration_warnings, pool_warnings
 from core.stereo.preprocess import Preprocessed, preprocess, to_bgr8
 from core.stereo.ransac import (
     MODELS, RansacResult, improved_ransac, model_errors, opencv_ransac, pretested_ransac,
@@ -53,6 +54,10 @@ from core.stereo.triangulate import Triangulator, parallax_px_per_mm, reference_
 
 class NoSurfaceError(InputError):
     """The pair does not support a reconstruction (no texture, too few consistent matches)."""
+
+
+class PairOrderError(NoSurfaceError):
+    """The two images are the same picture, or left and right look swapped."""
 
 
 @dataclass
@@ -91,6 +96,9 @@ class PoolConfig:
     min_points: int = 12
     min_consistent_fraction: float = 0.5
     surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+    limits: PoolLimits = field(default_factory=PoolLimits)   #: plausible GMAW pool (warnings outside)
+    check_calibration: bool = True      #: target-record and square-pixel checks of a preset calibration
+    check_order: bool = True            #: on too few matches, tell a swapped or duplicated pair
     threads: bool = True
     seed: int = 0
 
@@ -122,10 +130,12 @@ class PoolResult:
     ransac: dict                   #: iterations, pre-test figures, Q size ...
     mm_per_px: float
     pool_contour_left: np.ndarray
-    messages: list = field(default_factory=list)
+    messages: list = field(default_factory=list)   #: warnings (calibration, plate, plausibility)
+    stage_cpu_seconds: dict = field(default_factory=dict)   #: CPU time per stage (see ``reconstruct``)
+    cpu_seconds: float = float("nan")              #: CPU time of the process (all threads) for the pair
 
     def summary(self) -> dict:
-        """The CLI's JSON keys (schema in docs/weld-pool.md)."""
+        """The CLI's JSON keys (schema in docs/weld-pool.md); ``warnings`` is always present."""
         return {
             "matches": int(self.matches),
             "inliers": int(self.inliers),
@@ -135,6 +145,7 @@ class PoolResult:
             "width_mm": _r(self.width_mm),
             "length_mm": _r(self.length_mm),
             "seconds": round(float(self.seconds), 4),
+            "warnings": [str(m) for m in self.messages],
         }
 
 
@@ -151,20 +162,21 @@ class _Side:
     t_det: float
     t_desc: float
     grey_raw: np.ndarray
+    cpu: tuple[float, float, float] = (0.0, 0.0, 0.0)   #: thread CPU time of pre-process, detect, describe
 
 
 def _process_image(img: np.ndarray, cfg: PoolConfig, what: str, detectors: dict | None = None) -> _Side:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     pre = preprocess(img, glare_dilate_px=cfg.glare_dilate_px, what=what)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.thread_time()
     kp = detect(pre.grey, pre.feature_mask, pre.roi, cfg.detectors, detectors)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.thread_time()
     desc, ok = describe(pre, kp, cfg)
     kp = kp.select(np.flatnonzero(ok))
     desc = desc[ok]
-    t3 = time.perf_counter()
-    raw = cv2.cvtColor(pre.colour, cv2.COLOR_BGR2GRAY)
-    return _Side(pre, kp, desc, t1 - t0, t2 - t1, t3 - t2, raw)
+    t3, c3 = time.perf_counter(), time.thread_time()
+    # the raw grey image (for the guided stage) was made by the pre-processing already
+    return _Side(pre, kp, desc, t1 - t0, t2 - t1, t3 - t2, pre.grey_raw, (c1 - c0, c2 - c1, c3 - c2))
 
 
 def describe(pre: Preprocessed, kp: Keypoints, cfg: PoolConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -215,6 +227,12 @@ class PoolReconstructor:
         # one-time set-up (not part of a pair's time): OpenCV detectors, one set per image side
         # (the two sides run concurrently), and the two worker threads
         self._det = {side: make_cv_detectors(self.cfg.detectors) for side in ("left", "right")}
+        # plausibility of a preset calibration (target record, square pixels): warnings that
+        # every result of this reconstructor carries (core.stereo.plausibility)
+        cal = getattr(triangulator, "cal", None)
+        self.calibration_warnings: list[str] = (
+            calibration_warnings(cal, f"The stereo calibration '{triangulator.name}'")
+            if self.cfg.check_calibration and cal is not None else [])
         self._pool = ThreadPoolExecutor(max_workers=2) if self.cfg.threads else None
         if self._pool is not None:
             for f in [self._pool.submit(time.sleep, 0.01) for _ in range(2)]:
@@ -256,10 +274,25 @@ class PoolReconstructor:
 
     def reconstruct(self, left: np.ndarray, right: np.ndarray, progress: Progress | None = None,
                     names: tuple[str, str] = ("left image", "right image")) -> PoolResult:
-        """Reconstruct the pool from one synchronised pair (BGR or grey, uint8/uint16)."""
+        """Reconstruct the pool from one synchronised pair (BGR or grey, uint8/uint16).
+
+        Times: ``stage_seconds`` wall time per stage (the per-image stages of the two images run
+        concurrently: the longer side); ``stage_cpu_seconds`` CPU time per stage: the process CPU
+        time (all threads) for the sequential stages, the sum of the two worker threads' CPU for
+        the per-image stages (OpenCV's own helper threads, if any, are counted in ``cpu_seconds``
+        only); ``cpu_seconds`` the process CPU time of the whole pair (all threads).
+        """
         cfg = self.cfg
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.process_time()
         st: dict[str, float] = {}
+        cs: dict[str, float] = {}
+        clock = [time.perf_counter(), time.process_time()]
+
+        def lap(name: str) -> None:
+            t, c = time.perf_counter(), time.process_time()
+            st[name], cs[name] = t - clock[0], c - clock[1]
+            clock[:] = [t, c]
+
         left = np.asarray(left)
         right = np.asarray(right)
         if left.ndim < 2 or right.ndim < 2:
@@ -276,22 +309,17 @@ class PoolReconstructor:
                 f"made for {self.tri.image_size[0]}x{self.tri.image_size[1]} px. Use the calibration of "
                 "these cameras at this resolution (same region of interest), or recalibrate.")
         report(progress, 0.0, "pre-processing")
-        t = time.perf_counter()
         left8 = to_bgr8(left, names[0])
         right8 = to_bgr8(right, names[1])
         right_w = _warp_right(right8, self.H) if cfg.prewarp else right8
-        st["warp"] = time.perf_counter() - t
-        if self._pool is not None:
-            fl = self._pool.submit(_process_image, left8, cfg, names[0], self._det["left"])
-            fr = self._pool.submit(_process_image, right_w, cfg, names[1], self._det["right"])
-            L, R = fl.result(), fr.result()
-        else:
-            L = _process_image(left8, cfg, names[0], self._det["left"])
-            R = _process_image(right_w, cfg, names[1], self._det["right"])
-        # per-image stages ran concurrently: report their wall share (max of the two sides)
-        st["preprocess"] = max(L.t_pre, R.t_pre)
-        st["detect"] = max(L.t_det, R.t_det)
-        st["describe"] = max(L.t_desc, R.t_desc)
+        lap("warp")
+        L, R = self._sides(left8, right_w, names)
+        # per-image stages ran concurrently: report their wall share (max of the two sides) and
+        # the CPU of both threads
+        for k, key in enumerate(("preprocess", "detect", "describe")):
+            st[key] = max((L.t_pre, L.t_det, L.t_desc)[k], (R.t_pre, R.t_det, R.t_desc)[k])
+            cs[key] = L.cpu[k] + R.cpu[k]
+        clock[:] = [time.perf_counter(), time.process_time()]
         kcounts = {"left": {**L.kp.counts, "described": len(L.kp)}, "right": {**R.kp.counts, "described": len(R.kp)}}
         for side, S, nm in (("left", L, names[0]), ("right", R, names[1])):
             if len(S.kp) < cfg.min_keypoints:
@@ -299,15 +327,19 @@ class PoolReconstructor:
                     f"Only {len(S.kp)} features were found in the {nm} (at least {cfg.min_keypoints} are "
                     "needed): the pair shows no usable texture (no oxide particles or pool edge visible, "
                     "over- or under-exposed, or the arc hides the pool). No surface was reconstructed.")
+        if cfg.check_order and _same_picture(left8, right8):
+            raise PairOrderError(
+                f"The {names[0]} and the {names[1]} are the same picture: a stereo pair needs the left camera's "
+                "and the right camera's image taken at the same instant. No surface was reconstructed.")
         report(progress, 0.5, "matching")
-        t = time.perf_counter()
         m = match_ratio(L.desc, R.desc, cfg.ratio)
-        st["match"] = time.perf_counter() - t
+        lap("match")
         uv_l = L.kp.uv_px[m.left]
         uv_rw = R.kp.uv_px[m.right]                   # pre-warped right frame
         uv_r = _apply_H(self.H, uv_rw) if cfg.prewarp else uv_rw
         n_m = len(m)
         if n_m < cfg.min_matches:
+            self._raise_if_swapped(left8, right8, n_m, names)
             hint = (" or the calibration belongs to another rig (the pre-warp then misaligns the images)"
                     if cfg.prewarp else "")
             raise NoSurfaceError(
@@ -315,9 +347,8 @@ class PoolReconstructor:
                 f"{cfg.min_matches} are needed): the images show different scenes, too little texture{hint}. "
                 "No surface was reconstructed.")
         report(progress, 0.6, "eliminating mismatches")
-        t = time.perf_counter()
         rr = self._ransac(uv_l, uv_r, uv_rw, m)
-        st["ransac"] = time.perf_counter() - t
+        lap("ransac")
         inl = rr.inliers
         n_inl = int(inl.sum())
         # candidate point pairs: the inliers, refined and densified by the guided stage
@@ -325,7 +356,6 @@ class PoolReconstructor:
         pl, pr, src = seeds_l, seeds_r, np.ones(n_inl, int)
         if cfg.guided and rr.model is not None and n_inl >= cfg.guided_config.min_seeds:
             report(progress, 0.7, "guided matching")
-            t = time.perf_counter()
             g = guided_pairs(L.grey_raw, R.grey_raw, seeds_l, seeds_rw, L.pre.feature_mask, L.pre.roi,
                              cfg.guided_config)
             g_r = _apply_H(self.H, g.uv_right_warped) if cfg.prewarp else g.uv_right_warped
@@ -349,21 +379,21 @@ class PoolReconstructor:
             pl = np.concatenate([gl, seeds_l[keep_seed]])
             pr = np.concatenate([gr, seeds_r[keep_seed]])
             src = np.concatenate([np.where(gs, 0, 2), np.ones(int(keep_seed.sum()), int)])
-            st["guided"] = time.perf_counter() - t
+            lap("guided")
         report(progress, 0.75, "triangulating")
-        t = time.perf_counter()
         tr = self.tri.triangulate(pl, pr)
         z = tr.xyz[:, 2]
         with np.errstate(invalid="ignore"):
             ok = tr.valid & (tr.residual_mm <= cfg.max_residual_mm) & (z >= cfg.height_range_mm[0]) & (z <= cfg.height_range_mm[1])
-        st["triangulate"] = time.perf_counter() - t
+        lap("triangulate")
         seed = src != 2
         n_seed, n_seed_ok = int(seed.sum()), int((ok & seed).sum())
         xyz = tr.xyz[ok]
         res = tr.residual_mm[ok]
         pl, pr, src = pl[ok], pr[ok], src[ok]
-        messages: list[str] = []
+        messages: list[str] = list(self.calibration_warnings)
         if n_seed >= cfg.min_points and n_seed_ok < cfg.min_consistent_fraction * n_seed:
+            self._raise_if_swapped(left8, right8, n_m, names, n_consistent=n_seed_ok)
             med = float(np.nanmedian(tr.residual_mm[seed])) if np.any(tr.valid[seed]) else float("nan")
             raise CompatibilityError(
                 f"Only {n_seed_ok} of {n_seed} consistent matches triangulate inside the calibrated volume "
@@ -376,7 +406,6 @@ class PoolReconstructor:
                 f"Only {len(xyz)} matched points survived mismatch elimination and triangulation (at least "
                 f"{cfg.min_points} are needed): too little texture on the pool. No surface was reconstructed.")
         report(progress, 0.85, "surface")
-        t = time.perf_counter()
         mm_px = _mm_per_px(pl, xyz)
         region = L.pre.pool_region
         if region is not None and region.any():
@@ -385,8 +414,7 @@ class PoolReconstructor:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
             reg = cv2.dilate(region.astype(np.uint8), k) > 0
             if L.pre.glare.any():
-                kg = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * cfg.arc_margin_px + 1,) * 2)
-                reg &= ~(cv2.dilate(L.pre.glare.astype(np.uint8), kg) > 0)
+                reg &= ~_dilate_disc(L.pre.glare, cfg.arc_margin_px)
             iu = np.clip(np.rint(pl[:, 0]).astype(int), 0, size[0] - 1)
             iv = np.clip(np.rint(pl[:, 1]).astype(int), 0, size[1] - 1)
             in_pool = reg[iv, iu]
@@ -401,8 +429,10 @@ class PoolReconstructor:
                     f"The plate around the pool lies at z = {zp:+.2f} mm, not at the depth reference z = "
                     f"{cfg.surface.plate_z_mm:+.2f} mm: check that the calibration's origin was set at the plate "
                     "surface (the depth is measured from the reference).")
-        st["surface"] = time.perf_counter() - t
+        messages += pool_warnings(surf.depth_mm, surf.width_mm, surf.length_mm, cfg.limits)
+        lap("surface")
         seconds = time.perf_counter() - t_start
+        cpu = time.process_time() - c_start
         report(progress, 1.0, "done")
         return PoolResult(
             matches=n_m, inliers=n_inl, inlier_rate=n_inl / n_m if n_m else 0.0, points=len(xyz),
@@ -413,7 +443,41 @@ class PoolReconstructor:
                     "pretest_passed": rr.pretest_passed, "n_q": rr.n_q, "dd_px": self.dd_px,
                     "seconds": rr.seconds, **{k: v for k, v in rr.stats.items() if np.isscalar(v)}},
             mm_per_px=mm_px, pool_contour_left=L.pre.pool_contour, messages=messages,
+            stage_cpu_seconds=cs, cpu_seconds=cpu,
         )
+
+    def _sides(self, left8: np.ndarray, right_w: np.ndarray, names: tuple[str, str]) -> tuple[_Side, _Side]:
+        """Pre-process, detect and describe both images (concurrently with the worker threads)."""
+        cfg = self.cfg
+        if self._pool is not None:
+            fl = self._pool.submit(_process_image, left8, cfg, names[0], self._det["left"])
+            fr = self._pool.submit(_process_image, right_w, cfg, names[1], self._det["right"])
+            return fl.result(), fr.result()
+        return (_process_image(left8, cfg, names[0], self._det["left"]),
+                _process_image(right_w, cfg, names[1], self._det["right"]))
+
+    def _raise_if_swapped(self, left8: np.ndarray, right8: np.ndarray, n_given: int, names: tuple[str, str],
+                          n_consistent: int | None = None) -> None:
+        """Called when the pair failed: match it once more with left and right exchanged (the
+        given right image as the left one, the given left image pre-warped as the right one);
+        when that order matches several times better, raise PairOrderError (one extra pass of
+        the per-image stages, on the failure path only)."""
+        cfg = self.cfg
+        if not (cfg.check_order and cfg.prewarp):
+            return
+        left_w = _warp_right(left8, self.H)
+        L, R = self._sides(right8, left_w, (names[1], names[0]))
+        if len(L.kp) < cfg.min_keypoints or len(R.kp) < cfg.min_keypoints:
+            return
+        n_swapped = len(match_ratio(L.desc, R.desc, cfg.ratio))
+        if n_swapped >= max(2 * cfg.min_matches, 3 * n_given):
+            given = f"{n_given} in the given order" if n_consistent is None else \
+                f"{n_given} in the given order, of which only {n_consistent} triangulate consistently"
+            raise PairOrderError(
+                f"The left and right images look swapped: with the {names[1]} as the left image and the {names[0]} "
+                f"as the right one, {n_swapped} features match ({given}). Give the left camera's image as the left "
+                "image and the right camera's image as the right one; if they are given right, the calibration has "
+                "its left and right cameras exchanged (recalibrate). No surface was reconstructed.")
 
     def _ransac(self, uv_l: np.ndarray, uv_r: np.ndarray, uv_rw: np.ndarray, m: Matches) -> RansacResult:
         cfg = self.cfg
@@ -431,6 +495,33 @@ class PoolReconstructor:
             return opencv_ransac(uv_l, uv_r, cfg.ransac.split(":", 1)[1], cfg.model, cfg.threshold_px,
                                  cfg.confidence, order=np.argsort(m.ratio))
         raise InputError(f"Unknown RANSAC variant '{cfg.ransac}'; use improved, traditional or opencv:<METHOD>.")
+
+
+def _dilate_disc(mask: np.ndarray, radius_px: int) -> np.ndarray:
+    """``mask`` (bool) dilated by an elliptical (disc) element of radius ``radius_px``: the same
+    as cv2.dilate on the whole image, computed on the bounding box of the mask grown by the
+    radius only (a large element costs ~4 ms on a whole 600 x 500 image)."""
+    m = mask.astype(np.uint8)
+    out = np.zeros(mask.shape, bool)
+    x, y, w, h = cv2.boundingRect(m)
+    if w == 0 or h == 0:
+        return out
+    r = int(radius_px)
+    H, W = mask.shape
+    x0, y0, x1, y1 = max(0, x - r), max(0, y - r), min(W, x + w + r), min(H, y + h + r)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    out[y0:y1, x0:x1] = cv2.dilate(m[y0:y1, x0:x1], k, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+    return out
+
+
+def _same_picture(a: np.ndarray, b: np.ndarray, tol_dn: float = 1.0) -> bool:
+    """True when two uint8 images are the same picture (mean absolute difference below
+    ``tol_dn``, which also catches a re-encoded copy)."""
+    if a.shape != b.shape:
+        return False
+    if np.array_equal(a, b):
+        return True
+    return float(cv2.absdiff(a, b).mean()) < tol_dn
 
 
 def _mm_per_px(uv: np.ndarray, xyz: np.ndarray) -> float:

@@ -42,6 +42,7 @@ class Preprocessed:
         pool_contour: (K, 2) px outer contour of the bright pool region (may be empty).
         bright_fraction: fraction of the image in the bright pool region.
         pool_region: HxW bool, the bright pool region (with the arc).
+        grey_raw: HxW uint8 grey (ITU-R 601) of the original colours, before the stretch.
     """
 
     grey: np.ndarray
@@ -52,6 +53,7 @@ class Preprocessed:
     pool_contour: np.ndarray
     bright_fraction: float
     pool_region: np.ndarray | None = None
+    grey_raw: np.ndarray | None = None
 
 
 def to_bgr8(image: np.ndarray, what: str = "image") -> np.ndarray:
@@ -161,4 +163,4 @@ def preprocess(
     x0, y0, rw, rh = roi
     mask[y0:y0 + rh, x0:x0 + rw] = 255
     mask[glare] = 0
-    return Preprocessed(grey, bgr, glare, mask, roi, contour, frac, region > 0)
+    return Preprocessed(grey, bgr, glare, mask, roi, contour, frac, region > 0, grey0)

@@ -126,18 +126,40 @@ class PoolSurface:
 
 @dataclass
 class Neighbourhoods:
-    """k nearest points of every query (distances (Q, k), indices (Q, k)), reusable across the
-    robust iterations of LOWESS (same points, new weights)."""
+    """Nearest points of every query (distances (Q, k), indices (Q, k), ascending), reusable
+    across the robust iterations of LOWESS (same points, new weights).
+
+    Only the points inside the tricube window get a weight: the window is the larger of
+    ``window`` and the distance to the k-th neighbour, so k = ``min_points`` neighbours are
+    all that is needed unless a window holds more; for those queries (dense clouds) the search
+    is repeated with ``dense_factor`` x k neighbours. Padding: distance inf, index 0 (weight 0).
+    """
 
     dist: np.ndarray
     idx: np.ndarray
+    #: per-query geometry of the last lowess_2d call (offsets, kernel, quadratic basis), reused
+    #: while the same points and queries are fitted again with new robustness weights
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, tree: cKDTree, query_xy: np.ndarray, k: int, n_points: int,
-              max_gap: float = np.inf) -> "Neighbourhoods":
+              window: float = 0.0, dense_factor: int = 4) -> "Neighbourhoods":
+        q = np.asarray(query_xy, float).reshape(-1, 2)
         k = int(min(n_points, k))
-        dist, idx = tree.query(np.asarray(query_xy, float).reshape(-1, 2), k=k)
-        return cls(np.asarray(dist).reshape(len(query_xy), -1), np.asarray(idx).reshape(len(query_xy), -1))
+        dist, idx = tree.query(q, k=k)
+        dist = np.asarray(dist, float).reshape(len(q), -1)
+        idx = np.asarray(idx).reshape(len(q), -1)
+        dense = np.flatnonzero(dist[:, -1] < window) if window > 0 and k < n_points else np.zeros(0, int)
+        if len(dense):
+            k2 = int(min(n_points, dense_factor * k))
+            d2, i2 = tree.query(q[dense], k=k2)
+            d2, i2 = np.asarray(d2, float).reshape(len(dense), -1), np.asarray(i2).reshape(len(dense), -1)
+            D = np.full((len(q), k2), np.inf)
+            I = np.zeros((len(q), k2), idx.dtype)
+            D[:, :k], I[:, :k] = dist, idx
+            D[dense], I[dense] = d2, i2
+            dist, idx = D, I
+        return cls(dist, np.where(np.isfinite(dist), idx, 0))
 
 
 def lowess_2d(
@@ -169,31 +191,33 @@ def lowess_2d(
     w_pt = np.ones(n) if weights is None else np.asarray(weights, float)
     if nbrs is None:
         tree = tree or cKDTree(P)
-        nbrs = Neighbourhoods.build(tree, Q, max(min_points, 3) + 6, n)
+        nbrs = Neighbourhoods.build(tree, Q, max(min_points, 3), n, window_mm)
     dist, idx = nbrs.dist, nbrs.idx
-    kk = min(max(min_points, 3), dist.shape[1]) - 1
-    h = np.maximum(window_mm, dist[:, kk]) * 1.0001
-    u = np.minimum(dist / h[:, None], 1.0)
-    w = (1 - u**3) ** 3 * w_pt[idx]
-    dx = P[idx, 0] - Q[:, :1]
-    dy = P[idx, 1] - Q[:, 1:2]
+    # geometry of the neighbourhoods (kernel, offsets, quadratic basis): the same for every
+    # robust iteration, so computed once per (points, queries, window)
+    geo = nbrs.cache.get("geometry")
+    if geo is None or geo[0] is not pts_xy or geo[1] is not query_xy or geo[2] != (window_mm, min_points):
+        kk = min(max(min_points, 3), dist.shape[1]) - 1
+        h = np.maximum(window_mm, dist[:, kk]) * 1.0001
+        u = np.minimum(dist / h[:, None], 1.0)
+        kern = (1 - u**3) ** 3
+        dx = P[idx, 0] - Q[:, :1]
+        dy = P[idx, 1] - Q[:, 1:2]
+        geo = (pts_xy, query_xy, (window_mm, min_points), kern, dx, dy, {})
+        nbrs.cache["geometry"] = geo
+    kern, dx, dy, extra = geo[3:]
+    w = kern * w_pt[idx]
     zz = z[idx]
     support = (w.sum(1) > 1e-9) & (dist[:, 0] <= max_gap_mm)
     if degree == 2:
-        # weighted moments M_ab = sum w dx^a dy^b (a + b <= 4) and R_ab = sum w z dx^a dy^b (a + b <= 2)
-        pw = {(0, 0): w}
-        for a in range(5):
-            for b_ in range(5 - a):
-                if (a, b_) == (0, 0):
-                    continue
-                pw[(a, b_)] = pw[(a - 1, b_)] * dx if a > 0 else pw[(a, b_ - 1)] * dy
-        mom = {k: v.sum(1) for k, v in pw.items()}
-        basis = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
-        A = np.empty((len(Q), 6, 6))
-        for i, (a1, b1) in enumerate(basis):
-            for j, (a2, b2) in enumerate(basis):
-                A[:, i, j] = mom[(a1 + a2, b1 + b2)]
-        rhs = np.stack([(pw[k] * zz).sum(1) for k in basis], -1)
+        # weighted normal equations of z = c0 + c1 dx + c2 dy + c3 dx^2 + c4 dx dy + c5 dy^2:
+        # A = B^T W B, rhs = B^T W z per query (batched matrix products)
+        B = extra.get("B")
+        if B is None:
+            B = extra["B"] = np.stack([np.ones_like(dx), dx, dy, dx * dx, dx * dy, dy * dy], -1)   # (Q, k, 6)
+        BwT = (B * w[..., None]).transpose(0, 2, 1)                                 # (Q, 6, k)
+        A = BwT @ B
+        rhs = (BwT @ zz[..., None])[..., 0]
         tr = np.trace(A, axis1=1, axis2=2)
         A += (1e-9 * tr)[:, None, None] * np.eye(6)
         okq = support & ((w > 0).sum(1) >= 6)
@@ -240,17 +264,37 @@ def _resample_rows(y_src: np.ndarray, Z: np.ndarray, y_new: np.ndarray) -> np.nd
 
 
 def _symmetry_plane(x: np.ndarray, y: np.ndarray, Z: np.ndarray, y_start: float, search_mm: float) -> float:
-    """y0 minimising the mean |Z(x, y) - Z(x, 2 y0 - y)| over nodes measured on both sides."""
+    """y0 minimising the mean |Z(x, y) - Z(x, 2 y0 - y)| over nodes measured on both sides.
+
+    The candidates are half a grid step apart, so every candidate's mirror rows 2 y0 - y fall
+    at the same fraction t between two grid rows: the grid is interpolated at that fraction
+    once, and each candidate's mirror image is a reversed run of those rows (vectorised over
+    all candidates).
+    """
     if len(y) < 5:
         return y_start
     g = y[1] - y[0]
     cands = y_start + np.arange(-search_mm, search_mm + 1e-9, g / 2)
-    cost = np.full(len(cands), np.inf)
-    for k, y0 in enumerate(cands):  # ~60 candidates, each a vectorised grid comparison
-        M = _resample_rows(y, Z, 2 * y0 - y)
-        both = np.isfinite(M) & np.isfinite(Z) & (np.abs(y - y0)[:, None] > g)
-        if both.sum() >= max(30, 0.15 * np.isfinite(Z).sum()):
-            cost[k] = float(np.mean(np.abs(M[both] - Z[both])))
+    ny = len(y)
+    # mirror of row i for candidate j: fractional row index c + j - i
+    c = (2 * cands[0] - 2 * y[0]) / g
+    n0 = int(np.floor(c + 1e-9))
+    t = c - n0
+    if t < 1e-9:
+        t = 0.0
+    Zt = (1 - t) * Z[:-1] + t * Z[1:] if t > 0 else Z[:-1]
+    Zt = np.concatenate([Zt, Z[-1:] if t == 0 else np.full((1, Z.shape[1]), np.nan)])   # row ny-1 exact only if t = 0
+    J = len(cands)
+    m = n0 + np.arange(J)[:, None] - np.arange(ny)[None, :]          # (J, ny) source row of the mirror
+    inside = (m >= 0) & (m <= ny - 1)
+    M = Zt[np.clip(m, 0, ny - 1)]                                     # (J, ny, nx)
+    M[~inside] = np.nan
+    far = np.abs(y[None, :] - cands[:, None]) > g                      # (J, ny)
+    both = np.isfinite(M) & np.isfinite(Z)[None] & far[..., None]
+    cnt = both.sum(axis=(1, 2))
+    diff = np.where(both, np.abs(np.nan_to_num(M) - np.nan_to_num(Z)[None]), 0.0).sum(axis=(1, 2))
+    need = max(30, 0.15 * np.isfinite(Z).sum())
+    cost = np.where(cnt >= need, diff / np.maximum(cnt, 1), np.inf)
     if not np.isfinite(cost).any():
         return y_start
     k = int(np.argmin(cost))
@@ -307,7 +351,7 @@ def reconstruct_surface(
     tree = cKDTree(xy)
     wts = np.ones(n)
     zs = z.copy()
-    nb_pts = Neighbourhoods.build(tree, xy, max(cfg.min_points, 3) + 6, n)
+    nb_pts = Neighbourhoods.build(tree, xy, max(cfg.min_points, 3), n, window)
     for it in range(cfg.robust_iterations + 1):
         # leave-in LOWESS at the points themselves (residuals for the robustness weights)
         zs = lowess_2d(xy, z, xy, window, cfg.min_points, wts, nbrs=nb_pts, degree=cfg.degree)

@@ -90,13 +90,13 @@ def test_full_session_on_the_simulated_cell(qtbot, page, env):
     assert len(texts) == 1 and "corners" in texts[0].text and "px RMS" in texts[0].text
     # QA defect 6: the page at the width it gets in the main window (1600 px screen): the 3-D view
     # must not squeeze the centre, every tab title is readable, the TCP field shows its start.
-    page.resize(1250, 900)
+    page.resize(1223, 900)  # the page's size in the main window on a 1600x1000 screen
     qtbot.wait(50)
     centre_before = page.tabs.width()
     page.tabs.setCurrentIndex(1)
     qtbot.waitUntil(lambda: page._scene3d is not None, timeout=5000)
     qtbot.wait(100)
-    assert page.tabs.width() >= centre_before - 2 and page.tabs.width() >= 450, (centre_before, page.tabs.width())
+    assert page.tabs.width() >= centre_before - 2 and page.tabs.width() >= 500, (centre_before, page.tabs.width())
     bar = page.tabs.tabBar()
     for i in range(page.tabs.count()):
         assert bar.tabRect(i).right() <= bar.width() and bar.tabRect(i).width() >= bar.fontMetrics().horizontalAdvance(

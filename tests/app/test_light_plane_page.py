@@ -120,3 +120,73 @@ def test_image_folder(qtbot, page, env):
     qtbot.waitUntil(lambda: page.fit is not None and not page._busy(), timeout=30000)
     assert len(page.observations) == 2 and page.fit.rms_mm <= 0.02
     assert "stray_board.png" in page.status_label.text()
+
+
+def _mean_bgr(widget):
+    img = widget.grab().toImage()
+    w, h = img.width(), img.height()
+    px = [img.pixelColor(x, y) for x in range(4, w - 4, 3) for y in range(4, h - 4, 3)]
+    return np.mean([[c.blue(), c.green(), c.red()] for c in px], axis=0)
+
+
+def test_preview_before_the_first_capture_and_disabled_save_look(qtbot, page):
+    """Before any capture the image shows the next pose with the board outline, the line used and
+    a message (it was an empty placeholder); the disabled Save button is not drawn as primary."""
+    import resources
+    from PySide6.QtWidgets import QApplication
+
+    assert not page.observations
+    qtbot.waitUntil(lambda: page._preview_result is not None and not page._preview_running(), timeout=30000)
+    kinds = [type(o).__name__ for o in page.image_view.overlays()]
+    assert "Polyline" in kinds and kinds.count("Points") == 2
+    text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
+    assert text and "ready to capture" in text[0]
+    assert page.image_view.image_size() == page.camera.size
+    # the overlay's line points lie on the simulator's exact line of this pose
+    from core.laser.plane import points_on_board
+
+    obs = page._preview_result["result"][0]
+    n_true, d_true = page.scene.light_plane
+    assert np.abs(obs.points_cam @ n_true - d_true).max() < 0.05
+    app = QApplication.instance()
+    old = app.styleSheet()
+    try:
+        app.setStyleSheet(resources.stylesheet())
+        qtbot.wait(50)
+        assert not page.save_button.isEnabled()
+        b, g, r = _mean_bgr(page.save_button)
+        assert b - r < 25, (b, g, r)  # grey, not the primary blue (#1f6fb0: b - r = 145)
+        page.grab().save("/tmp/light_plane_preview.png")
+    finally:
+        app.setStyleSheet(old)
+    # capturing takes the previewed pose (no second computation)
+    _capture(qtbot, page, 1)
+    assert page.observations[0].n_points == obs.n_points
+    del points_on_board
+
+
+def test_live_source_preview_and_capture(qtbot, page, env):
+    from core.sim.laser_scenes import LightPlaneScene
+
+    sc = LightPlaneScene(n_poses=2, seed=4)
+    cam = env / "camera.json"
+    cam.write_text(json.dumps({"schema_version": 1, "kind": "camera_intrinsics", **sc.camera.to_dict()}))
+    page.context.set_calibration("camera", cam)
+    page.source_combo.setCurrentText("Live source")
+    page.target_combo.setCurrentIndex(0)
+    assert page.camera is not None and not page.is_sim
+    laser_on = sc.render(1)
+    page._on_frame(laser_on)
+    assert page.image_view.image_size() == sc.camera.size  # the live frame is shown at once
+    qtbot.waitUntil(lambda: page._preview_result is not None and not page._preview_running(), timeout=30000)
+    page._on_frame(laser_on)
+    text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
+    assert text and text[0].startswith("Live:") and "ready to capture" in text[0]
+    assert "Polyline" in [type(o).__name__ for o in page.image_view.overlays()]
+    page.grab().save("/tmp/light_plane_live.png")
+    # a laser-off frame: the preview says there is no line
+    page._last_preview_t = 0.0
+    page._on_frame(sc.render(0))
+    qtbot.waitUntil(lambda: page._preview_key == ("live", 0) and not page._preview_running(), timeout=30000)
+    text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
+    assert "no laser line" in text[0]

@@ -62,7 +62,7 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     wait_idle(qtbot, page)
     assert page.plane_states()[0] == "ok" and page.current == 1
     assert "y = -6.00 mm: plane 2 of 6" in page.stage_label.text()
-    assert page.plane_list.item(1).text().split()[:2] == ["\u25b62", "-6.00"]
+    assert page.plane_list.item(1).text().split()[:3] == ["\u25b62", "-6.00", "EMPTY"]
     assert not page.solve_btn.isEnabled()          # 1 usable plane: still not enough
     # the detected dots and their indices are drawn over both images
     ov = page.left_view.overlays()
@@ -82,12 +82,16 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     assert "red origin" in page.plane_msg.text()
     assert page.plane_msg.text().startswith("Plane 3 of 6 (y = -2.00 mm): REFUSED")
     assert "plane 3 of 6" in page.plane_list.item(2).toolTip()
-    # the list is never clipped: short reasons that fit its smallest width, no horizontal scrolling
+    # the list is never clipped: short reasons that fit its smallest width in the application's
+    # style, no horizontal scrolling
+    import resources
+    page.setStyleSheet(resources.stylesheet())
+    qtbot.wait(20)
     fm = page.plane_list.fontMetrics()
     width = page.plane_list.minimumWidth() - page.plane_list.verticalScrollBar().sizeHint().width() - 8
     for i in range(page.plane_list.count()):
         assert fm.horizontalAdvance(page.plane_list.item(i).text()) < width, page.plane_list.item(i).text()
-    assert "red origin not found" in page.plane_list.item(2).text()
+    assert page.plane_list.item(2).text().split(None, 3)[1:] == ["-2.00", "REFUSED", "no red origin"]
     assert page.plane_list.horizontalScrollBarPolicy() == Qt.ScrollBarPolicy.ScrollBarAlwaysOff
     # a plane refused in one image but partial in the other never says its dots are used
     page._scene.origin_hidden_planes = ()
@@ -117,11 +121,9 @@ def test_capture_flag_retake_solve_save(qtbot, page, ctx):
     axes = pl.renderer.cube_axes_actor
     assert axes is not None and axes.GetXTitle() == "x (mm)" and axes.GetZTitle() == "z (mm)"
     assert "plane y (mm)" in pl.scalar_bars.keys()
-    legend = pl.legend
-    assert legend is not None
-    texts = [legend.GetEntryString(i) for i in range(legend.GetNumberOfEntries())]
-    assert any("calibrated volume" in t for t in texts) and any("test points" in t for t in texts), texts
-    assert "mm" in page.view3d_note.text()
+    legend = page.view3d_note.text()
+    assert "calibrated volume (6 planes" in legend and f"test points ({sim['n_reconstructed']} reconstructed)" in legend
+    assert "#e0e0e0" in legend and "#ff3030" in legend        # the swatches have the actors' colours
     page.scene3d.render_now()
     qtbot.wait(100)
     page.grab().save("/tmp/preset_stereo_page.png")

@@ -169,3 +169,22 @@ def test_cli_errors_name_the_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "missing.png" in err and "poses.csv, line 2" in err
     assert not (tmp_path / "o.json").exists()
+
+
+def test_cli_simulates_and_calibrates_eye_to_hand(tmp_path, capsys):
+    """QA minor: --simulate refused eye-to-hand. A fixed camera watching a board on the flange."""
+    from app.cli import main
+    from app.commands.calibrate_hand_eye import write_simulated_session
+
+    s = write_simulated_session(tmp_path / "e2h", "fanuc-wpr", seed=2, n_poses=8, setup="eye-to-hand", supersample=1)
+    out = tmp_path / "e2h.json"
+    rc = main(["calibrate", "hand-eye", "--camera", str(s["camera"]), "--images", str(s["images"]), "--poses",
+               str(s["poses"]), "--pose-format", "fanuc-wpr", "--setup", "eye-to-hand", "--out", str(out), "--json"])
+    assert rc == 0, capsys.readouterr().err
+    truth = json.loads(s["truth"].read_text())
+    cal = load_hand_eye(out)
+    assert cal.setup == "eye-to-hand"
+    rot, trans = he.transform_error(cal.T_base_cam, np.asarray(truth["T_base_cam"]))
+    assert rot <= 0.05 and trans <= 0.5, (rot, trans)
+    rot, trans = he.transform_error(cal.T_Y, np.asarray(truth["T_flange_board"]))
+    assert rot <= 0.1 and trans <= 0.5, (rot, trans)

@@ -323,8 +323,9 @@ class HandEyePage(QWidget):
         self.status_scroll.setWidgetResizable(True)
         self.status_scroll.setFrameShape(QFrame.Shape.NoFrame)
         self.status_scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-        self.status_scroll.setMaximumHeight(6 * self.status_label.fontMetrics().height())
-        self.status_scroll.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
+        lh = self.status_label.fontMetrics().lineSpacing()
+        self.status_scroll.setMinimumHeight(5 * lh + 4)
+        self.status_scroll.setMaximumHeight(7 * lh + 4)
         rr.addWidget(self.status_scroll)
         split.addWidget(right)
         # Fixed-width side panels: the centre takes every extra pixel and never gets squeezed when
@@ -485,9 +486,14 @@ class HandEyePage(QWidget):
         else:
             self.camera_note = ""
             info = f"Camera: {cam.camera_id or 'calibrated'}, {cam.size[0]}x{cam.size[1]} px (saved calibration)."
+        warn = cam is None or bool(self.camera_note)
+        if cam is not None and self.is_sim and self.scene is not None and tuple(cam.size) != tuple(self.scene.camera.size):
+            w, h = self.scene.camera.size
+            info += f" The images are {w}x{h} px: captures will be refused."
+            warn = True
         self.camera = cam
         self.camera_info.setText(info)
-        self.camera_info.setStyleSheet("QLabel { color: #d49a00; }" if cam is None or self.camera_note else "")
+        self.camera_info.setStyleSheet("QLabel { color: #d49a00; }" if warn else "")
 
     def selected_request(self) -> int | None:
         rows = self.request_table.selectionModel().selectedRows() if self.request_table.selectionModel() else []
@@ -1022,7 +1028,7 @@ class HandEyePage(QWidget):
         s.set_view(centre + np.array([0.9, -1.4, 0.9]) * span, centre, (0, 0, 1))
         s.reset_camera()  # same direction, fitted to everything shown
         try:  # a little margin so the base at the edge is not cut off
-            s.plotter.camera.zoom(0.85)
+            s.plotter.camera.zoom(0.8)
             s.request_render()
         except Exception:  # noqa: BLE001 - cosmetic
             pass

@@ -35,17 +35,48 @@ POSE_COLOURS = ("#4fc3f7", "#ffb74d", "#81c784", "#e57373", "#ba68c8", "#fff176"
 # ----------------------------------------------------------------------------- worker functions
 def _observe(camera, spec, laser_image, board_image, name):
     """Worker: one view -> (observation, stripe points of the whole image, laser image)."""
-    from core.laser.plane import observe_view, stripe_image_for
-    from core.laser.stripe import StripeParams, extract_stripe
+    from core.laser.plane import calibration_stripe_params, observe_view, stripe_image_for
+    from core.laser.stripe import extract_stripe
 
     obs, _det = observe_view(camera, spec, laser_image, board_image, name=name)
-    allpts = extract_stripe(stripe_image_for(board_image, laser_image), StripeParams(orientation="auto"))
+    allpts = extract_stripe(stripe_image_for(board_image, laser_image), calibration_stripe_params())
     return obs, allpts.uv, laser_image
 
 
 def _sim_observe(scene, k, camera, name):
     off, on, _truth = scene.render_pair(k)
     return _observe(camera, scene.spec, on, off, name)
+
+
+def _preview(camera, spec, laser_image, board_image, name):
+    """Worker: what a capture of this view would give, for the live overlay.
+
+    Returns a dict: ``image``, ``uv_all`` (the line found in the whole image), ``result`` (the
+    capture result of ``_observe`` when the view is usable, else None) and ``message`` (what
+    the technician sees: points on the board, or why the view cannot be used)."""
+    from core.errors import WeldscopeError
+    from core.laser.plane import calibration_stripe_params, stripe_image_for
+    from core.laser.stripe import extract_stripe
+
+    try:
+        result = _observe(camera, spec, laser_image, board_image, name)
+    except WeldscopeError as exc:
+        allpts = extract_stripe(stripe_image_for(board_image, laser_image), calibration_stripe_params())
+        return {"image": laser_image, "uv_all": allpts.uv, "result": None, "message": str(exc)}
+    obs = result[0]
+    return {"image": laser_image, "uv_all": result[1], "result": result,
+            "message": f"{obs.n_points} line points on the board: ready to capture"}
+
+
+def _sim_preview(scene, k, camera, name):
+    off, on, _truth = scene.render_pair(k)
+    return _preview(camera, scene.spec, on, off, name)
+
+
+#: the live preview processes at most one frame per this many seconds (board detection is slow)
+PREVIEW_INTERVAL_S = 1.0
+#: the primary button's disabled look (the theme gives primary buttons one colour for all states)
+_SAVE_STYLE = ("QPushButton#primaryButton:disabled { background: #262d34; border-color: #2f3741; color: #6c7782; }")
 
 
 def _folder_observe(camera, spec, folder, progress=None):
@@ -95,6 +126,11 @@ class LightPlanePage(QWidget):
         self._latest_frame = None
         self._pending_board = None
         self._scene3d = None
+        self._preview_task = None
+        self._preview_result = None   # dict from _preview, for the view shown when no pose is selected
+        self._preview_key = None      # what the preview shows: ("sim", k) or ("live", frame index)
+        self._capture_after_preview = False
+        self._last_preview_t = 0.0
         self._build()
         sim = str(getattr(context, "source_spec", "sim")).startswith("sim")
         self.source_combo.setCurrentIndex(0 if sim else 1)
@@ -104,6 +140,7 @@ class LightPlanePage(QWidget):
         if hasattr(context, "calibration_changed"):
             context.calibration_changed.connect(self._on_calibration_changed)
         self._refresh()
+        self._request_preview()
 
     # ------------------------------------------------------------------ UI
     def _build(self) -> None:
@@ -121,7 +158,7 @@ class LightPlanePage(QWidget):
         bar.addWidget(self.source_combo)
         bar.addWidget(QLabel("Target"))
         self.target_combo = QComboBox()
-        self.target_combo.setMinimumWidth(220)
+        self.target_combo.setMinimumWidth(290)
         self.target_combo.currentIndexChanged.connect(self._on_target)
         bar.addWidget(self.target_combo)
         self.capture_button = QPushButton("Capture pose")
@@ -131,15 +168,21 @@ class LightPlanePage(QWidget):
         self.folder_button = QPushButton("Load folder…")
         self.folder_button.clicked.connect(self._pick_folder)
         bar.addWidget(self.folder_button)
-        self.remove_button = QPushButton("Remove pose")
+        self.remove_button = QPushButton("Remove")
+        self.remove_button.setToolTip("Remove the selected pose(s)")
         self.remove_button.clicked.connect(self.remove_selected)
         bar.addWidget(self.remove_button)
         self.clear_button = QPushButton("Clear")
         self.clear_button.clicked.connect(self.clear)
         bar.addWidget(self.clear_button)
         bar.addStretch(1)
+        self.live_button = QPushButton("Live view")
+        self.live_button.setToolTip("Show the next view with its board outline and line (instead of a captured pose)")
+        self.live_button.clicked.connect(self.show_preview)
+        bar.addWidget(self.live_button)
         self.save_button = QPushButton("Save")
         self.save_button.setObjectName("primaryButton")
+        self.save_button.setStyleSheet(_SAVE_STYLE)
         self.save_button.clicked.connect(lambda: self.save())
         bar.addWidget(self.save_button)
         root.addLayout(bar)
@@ -148,7 +191,7 @@ class LightPlanePage(QWidget):
         left = QWidget()
         ll = QVBoxLayout(left)
         ll.setContentsMargins(0, 0, 0, 0)
-        self.image_view = ImageView(placeholder="Capture a pose: the board with the laser line across it")
+        self.image_view = ImageView(placeholder="Waiting for an image: the board with the laser line across it")
         ll.addWidget(self.image_view, 3)
         self.pose_table = QTableWidget(0, 5)
         self.pose_table.setHorizontalHeaderLabels(["pose", "line points", "board RMS px", "RMS mm", "max mm"])
@@ -205,7 +248,11 @@ class LightPlanePage(QWidget):
         return self.source_combo.currentText() == SOURCES[0]
 
     def _busy(self) -> bool:
+        """A capture or fit is running (the preview runs beside them)."""
         return self._task is not None and self._task.running
+
+    def _preview_running(self) -> bool:
+        return self._preview_task is not None and self._preview_task.running
 
     def _status(self, text: str, error: bool = False) -> None:
         self.status_label.setText(text)
@@ -216,8 +263,13 @@ class LightPlanePage(QWidget):
             self.target_combo.setCurrentIndex(0)
         self.folder_button.setVisible(self.source_combo.currentText() == SOURCES[2])
         self.capture_button.setVisible(self.source_combo.currentText() != SOURCES[2])
+        self.live_button.setVisible(self.source_combo.currentText() != SOURCES[2])
         self._resolve_camera()
+        self._preview_result = None
+        self._preview_key = None
         self._refresh()
+        if hasattr(self, "pose_table"):
+            self._request_preview()
 
     def _on_target(self) -> None:
         from calibration_targets.spec import find_target
@@ -225,6 +277,8 @@ class LightPlanePage(QWidget):
 
         key = self.target_combo.currentData()
         self.spec = sim_plane_target() if key == "__sim__" else find_target(key) if key else None
+        self._preview_result = None
+        self._preview_key = None
 
     def _on_calibration_changed(self, kind: str) -> None:
         if kind == "camera":
@@ -267,23 +321,124 @@ class LightPlanePage(QWidget):
         self.remove_button.setEnabled(bool(self.observations) and not busy)
         self.clear_button.setEnabled(bool(self.observations) and not busy)
         self.save_button.setEnabled(self.fit is not None and not busy)
+        self.live_button.setEnabled(ok_cam)
         if not self.status_label.text() or self.status_label.text().startswith(("camera", "Calibrate the camera")):
             self._status(self.camera_note, error=not ok_cam)
 
     # ------------------------------------------------------------------ capture
     def _on_frame(self, frame: Any) -> None:
         self._latest_frame = frame
-        if not self.is_sim and not self._busy() and frame is not None and not self.observations:
+        if self.is_sim or frame is None or self.source_combo.currentText() != SOURCES[1]:
+            return
+        if self._showing_preview():
+            # every frame is shown; the overlay of the latest processed frame stays on it
             self.image_view.set_image(frame.image)
+            self._request_preview()
+
+    # ------------------------------------------------------------------ preview
+    def _showing_preview(self) -> bool:
+        """The image shows the live/next view (not a captured pose): when no pose is selected."""
+        return not self.pose_table.selectedIndexes()
+
+    def show_preview(self) -> None:
+        """Back to the live view: deselect the poses and show the next view with its overlay."""
+        self.pose_table.clearSelection()
+        self._draw_preview()
+        self._request_preview()
+
+    def _request_preview(self) -> None:
+        """Start a preview of the next simulated pose, or of the latest live frame (throttled)."""
+        import time
+
+        if self.camera is None or self.spec is None or self._preview_running() or not self._showing_preview():
+            return
+        if self._task is not None and self._task.running:
+            return
+        if self.is_sim:
+            scene = self._ensure_scene()
+            k = len(self.observations) % len(scene.poses)
+            if self._preview_key == ("sim", k):
+                return
+            key = ("sim", k)
+            self._preview_task = run_task(self, _sim_preview, scene, k, self.camera,
+                                          f"sim pose {len(self.observations) + 1}",
+                                          on_done=lambda r, key=key: self._preview_done(key, r),
+                                          on_error=self._preview_failed)
+            self._refresh()
+            return
+        if self.source_combo.currentText() != SOURCES[1]:
+            return
+        fr = self._latest_frame
+        now = time.monotonic()
+        if fr is None or now - self._last_preview_t < PREVIEW_INTERVAL_S:
+            return
+        key = ("live", getattr(fr, "index", None))
+        if key == self._preview_key:
+            return
+        self._last_preview_t = now
+        self._preview_task = run_task(self, _preview, self.camera, self.spec, fr.image.copy(), None, "this view",
+                                      on_done=lambda r, key=key: self._preview_done(key, r),
+                                      on_error=self._preview_failed)
+
+    def _preview_done(self, key, result: dict) -> None:
+        self._preview_task = None
+        self._preview_key = key
+        self._preview_result = result
+        if self._capture_after_preview:
+            self._capture_after_preview = False
+            if result.get("result") is not None:
+                self._preview_key = None
+                self._preview_result = None
+                self._observed(result["result"])
+                return
+            self._status(result["message"], error=True)
+        if self._showing_preview():
+            self._draw_preview()
+        self._refresh()
+
+    def _preview_failed(self, exc, tb) -> None:
+        self._preview_task = None
+        self._capture_after_preview = False
+        self._preview_result = {"image": None, "uv_all": np.zeros((0, 2)), "result": None,
+                                "message": f"Preview failed: {exc}"}
+        self._refresh()
+
+    def _draw_preview(self) -> None:
+        pr = self._preview_result
+        if pr is None:
+            return
+        if pr["image"] is not None and (self.is_sim or self._latest_frame is None):
+            self.image_view.set_image(pr["image"])
+        over = [Points(np.asarray(pr["uv_all"]), "#9e9e9e", 2)]
+        res = pr["result"]
+        ok = res is not None
+        if ok:
+            o = res[0]
+            poly = np.asarray(o.board_polygon_px)
+            over += [Polyline(poly, "#4fc3f7", 2, closed=True), Points(np.asarray(o.stripe_uv), "#00ff66", 3)]
+        label = ("Next pose: " if self.is_sim else "Live: ") + pr["message"]
+        over.append(Text(12.0, 28.0, label[:110], "#00ff66" if ok else "#ffb74d"))
+        self.image_view.set_overlays(over)
 
     def capture(self) -> None:
         """Add the next pose (simulated, or the live source's latest frame)."""
-        if self._busy() or self.camera is None or self.spec is None:
+        if self._busy() or self._capture_after_preview or self.camera is None or self.spec is None:
             return
         if self.is_sim:
             scene = self._ensure_scene()
             k = len(self.observations) % len(scene.poses)
             name = f"sim pose {len(self.observations) + 1}"
+            if self._preview_running():
+                # the preview is measuring exactly this pose: take its result when it arrives
+                self._capture_after_preview = True
+                self._status(f"Measuring {name}…")
+                return
+            pr = self._preview_result
+            if self._preview_key == ("sim", k) and pr is not None and pr.get("result") is not None:
+                self._preview_key = None
+                self._preview_result = None
+                self._observed(pr["result"])
+                return
             self._status(f"Rendering and measuring {name}…")
             self._task = run_task(self, _sim_observe, scene, k, self.camera, name,
                                   on_done=self._observed, on_error=self._task_error)
@@ -375,6 +530,12 @@ class LightPlanePage(QWidget):
             self.warning_label.setText("")
             self._draw_3d()
         self._refresh()
+        if self._showing_preview():
+            if self._preview_result is not None:
+                self._draw_preview()
+            else:
+                self.image_view.set_overlays([])
+            self._request_preview()
 
     # ------------------------------------------------------------------ fit
     def fit_plane(self) -> None:
@@ -396,6 +557,7 @@ class LightPlanePage(QWidget):
         self._fill_table()
         self._draw_3d()
         self._refresh()
+        self._request_preview()
 
     def _fit_failed(self, exc, tb) -> None:
         from core.errors import WeldscopeError
@@ -515,6 +677,8 @@ class LightPlanePage(QWidget):
     def closeEvent(self, event) -> None:  # noqa: N802
         if self._task is not None:
             self._task.stop(3000)
+        if self._preview_task is not None:
+            self._preview_task.stop(3000)
         if self._scene3d is not None:
             self._scene3d.close()
         super().closeEvent(event)

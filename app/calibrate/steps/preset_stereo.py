@@ -26,7 +26,7 @@ from app.registry import CalibrationStep
 from app.workers import run_task
 
 KEY = "preset_stereo"
-SRC_SIM, SRC_LIVE, SRC_FOLDERS = "Simulated stage (dot-planes scene)", "Live stereo source", "Image folders"
+SRC_SIM, SRC_LIVE, SRC_FOLDERS = "Simulated stage (dot-planes)", "Live stereo source", "Image folders"
 STATUS_COLOURS = {"used": "#2e7d32", "ok": "#2e7d32", "partial": "#ef8f00", "refused": "#c62828", "empty": "#777777"}
 
 
@@ -68,9 +68,9 @@ def detect_many(items: list, target: Any, progress=None) -> list:
 
 
 #: Short reasons for the plane list (the full sentences are in the tooltip and under the images).
-FLAG_TEXT = {"origin_missing": "red origin not found", "origin_ambiguous": "two red dots",
+FLAG_TEXT = {"origin_missing": "no red origin", "origin_ambiguous": "two red dots",
              "no_dots": "no dots found", "greyscale": "greyscale image", "grid_inconsistent": "grid does not fit",
-             "index_out_of_target": "indices outside the target", "low_coverage": "grid hidden"}
+             "index_out_of_target": "outside the target", "low_coverage": "grid hidden"}
 #: Planes Solve needs at least (usable ones); 41 are recommended.
 MIN_PLANES = 2
 
@@ -169,14 +169,21 @@ class PresetStereoPage(QWidget):
         self.cancel_btn = QPushButton("Cancel")
         self.cancel_btn.setEnabled(False)
         self.cancel_btn.clicked.connect(self.cancel)
-        for b in (self.capture_btn, self.capture_all_btn, self.retake_btn, self.folders_btn, self.live_btn,
-                  self.print_btn, self.solve_btn, self.save_btn, self.cancel_btn):
+        # one column, only the current source's input buttons shown, Solve/Save/Cancel on one row:
+        # a short top row leaves the height to the images and the 3-D view
+        for b in (self.capture_btn, self.capture_all_btn, self.retake_btn, self.folders_btn, self.live_btn):
             btns.addWidget(b)
+        row = QHBoxLayout()
+        for b in (self.solve_btn, self.save_btn, self.cancel_btn):
+            row.addWidget(b)
+        btns.addLayout(row)
+        btns.addWidget(self.print_btn)
+        btns.addStretch(1)
         top.addLayout(btns)
 
         self.plane_list = QListWidget()
         self.plane_list.setObjectName("planeList")
-        self.plane_list.setMinimumWidth(380)
+        self.plane_list.setMinimumWidth(350)
         self.plane_list.setTextElideMode(Qt.TextElideMode.ElideRight)   # never clipped mid-word
         self.plane_list.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.plane_list.setUniformItemSizes(True)
@@ -185,7 +192,10 @@ class PresetStereoPage(QWidget):
         f.setFamily("DejaVu Sans Mono")
         self.plane_list.setFont(f)
         self.plane_list.currentRowChanged.connect(self._show_plane)
-        top.addWidget(self.plane_list, 1)
+        lgrp = QGroupBox("Planes:  #   y (mm)   state   detail")
+        lgrp.setObjectName("planeListBox")
+        QVBoxLayout(lgrp).addWidget(self.plane_list)
+        top.addWidget(lgrp, 1)
 
         split = QSplitter(Qt.Orientation.Horizontal)
         self.left_view = ImageView(placeholder="left camera")
@@ -197,7 +207,8 @@ class PresetStereoPage(QWidget):
         holder = QWidget()
         hl = QVBoxLayout(holder)
         hl.setContentsMargins(0, 0, 0, 0)
-        self.view3d_note = QLabel("3-D: calibrated volume and test points appear after Solve.")
+        self.view3d_note = QLabel("3-D: the calibrated volume and the test points appear after Solve.")
+        self.view3d_note.setTextFormat(Qt.TextFormat.RichText)
         self.view3d_note.setObjectName("view3dNote")
         self.view3d_note.setWordWrap(True)
         try:
@@ -274,9 +285,9 @@ class PresetStereoPage(QWidget):
                 return "refused", why["L"]
             return "refused", ", ".join(f"{k}: {v}" for k, v in why.items())
         if slot.get("solve") is not None and slot["solve"]["status"] == "refused":
-            return "refused", "off the neighbouring planes"
+            return "refused", "off neighbour planes"
         if dl.status == "partial" or dr.status == "partial":
-            return "partial", f"{dl.coverage:.0%} / {dr.coverage:.0%} of the grid"
+            return "partial", f"grid {dl.coverage:.0%} / {dr.coverage:.0%}"
         return "ok", f"{dl.n_indexed} / {dr.n_indexed} dots"
 
     def plane_messages(self, i: int) -> list[str]:
@@ -302,7 +313,7 @@ class PresetStereoPage(QWidget):
         for i, s in enumerate(self.slots):
             st, text = self._status_of(s)
             mark = "\u25b6" if i == self.current else " "
-            item = QListWidgetItem(f"{mark}{i + 1:{width}d}  {s['y']:+7.2f} mm  {st.upper():7s}  {text}")
+            item = QListWidgetItem(f"{mark}{i + 1:{width}d} {s['y']:+7.2f}  {st.upper():7s} {text}")
             item.setForeground(QBrush(QColor(STATUS_COLOURS[st])))
             item.setData(Qt.ItemDataRole.UserRole, st)
             tip = f"{self.plane_name(i)}: {st}"
@@ -329,9 +340,10 @@ class PresetStereoPage(QWidget):
             self.stage_label.setText(f"y = {y:+.2f} mm: plane {self.current + 1} of {n} (from the step count)")
 
     def _on_source_mode(self, mode: str) -> None:
-        self.capture_all_btn.setEnabled(mode == SRC_SIM)
-        self.folders_btn.setEnabled(mode == SRC_FOLDERS)
-        self.live_btn.setEnabled(mode == SRC_LIVE)
+        for b, on in ((self.capture_all_btn, mode == SRC_SIM), (self.folders_btn, mode == SRC_FOLDERS),
+                      (self.live_btn, mode == SRC_LIVE)):
+            b.setEnabled(on)
+            b.setVisible(on)
         self.capture_btn.setEnabled(mode in (SRC_SIM, SRC_LIVE))
 
     def _on_frame(self, frame: Any) -> None:
@@ -638,19 +650,17 @@ class PresetStereoPage(QWidget):
             blo, bhi = 2 * np.floor(lo / 2), 2 * np.ceil(hi / 2)
             p.show_bounds(bounds=(blo[0], bhi[0], blo[1], bhi[1], blo[2], bhi[2]), xtitle="x (mm)", ytitle="y (mm)",
                           ztitle="z (mm)", n_xlabels=3, n_ylabels=3, n_zlabels=3, fmt="%.0f", color="#c9d2da",
-                          font_size=9, location="outer", ticks="outside", grid=False, render=False)
-            p.add_legend(labels=[(f"calibrated volume ({cal.n_planes} planes)", self.VOLUME_COLOUR),
-                                 (f"test points ({n_test})", self.TEST_COLOUR)],
-                         bcolor="#1b2026", border=False, size=(0.4, 0.09), loc="upper left", face="rectangle",
-                         background_opacity=0.6)
+                          font_size=12, location="outer", ticks="outside", grid=False, render=False)
         except Exception:  # noqa: BLE001 - decoration only; the points are shown anyway
             pass
+        # the legend is a label under the view: readable at any view size, never over the axes
+        sw = "<span style='color:{}'>\u25a0</span>"
         self.view3d_note.setText(
-            f"3-D (world frame, mm): outline = calibrated volume {hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} x "
-            f"{hi[2] - lo[2]:.0f} mm (x, y, z); dots coloured by plane y; red = {n_test} reconstructed test points.")
-        # the volume a little below the centre of the view, leaving the top for the legend
-        focus = (lo + hi) / 2 + np.array([0.0, 0.0, 0.12 * (hi[2] - lo[2])])
-        self.scene3d.set_view((lo[0] - 75, hi[1] + 110, hi[2] + 50), focus, (0, 0, 1))
+            f"{sw.format(self.VOLUME_COLOUR)} calibrated volume ({cal.n_planes} planes, {hi[0] - lo[0]:.0f} x "
+            f"{hi[1] - lo[1]:.0f} x {hi[2] - lo[2]:.0f} mm), dots coloured by plane y &nbsp; "
+            f"{sw.format(self.TEST_COLOUR)} test points ({n_test} reconstructed) &nbsp; axes: world frame, mm")
+        # far enough that the axis titles (x, y, z in mm) stay inside the view
+        self.scene3d.set_view((lo[0] - 85, hi[1] + 125, hi[2] + 55), (lo + hi) / 2, (0, 0, 1))
 
     def default_path(self) -> Path:
         return Path(self.context.data_dir) / "calibrations" / "preset_stereo.json"
