@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +104,13 @@ def run(args) -> int:
         raise InputError("--left DIR and --right DIR are required (or --simulate DIR).")
     target = find_dot_target(args.target)
     if abs(target.pitch_mm - args.pitch_mm) > 1e-9:
-        target = replace(target, pitch_mm=float(args.pitch_mm), dot_diameter_mm=target.dot_diameter_mm * args.pitch_mm / target.pitch_mm)
+        # Never rescale a target silently: a wrong pitch scales every reconstruction (x and z by
+        # the ratio) while the stage steps keep y right, and nothing downstream can tell.
+        raise InputError(
+            f"--pitch-mm {args.pitch_mm:g} does not match the target '{args.target or 'dot_matrix_1mm'}' "
+            f"({target.pitch_mm:g} mm pitch). Measure the printed target; if its pitch really is "
+            f"{args.pitch_mm:g} mm, describe it in a definition file (copy calibration_targets/dot_matrix_1mm.json, "
+            "set pitch_mm and dot_diameter_mm) and pass it with --target FILE.json. Nothing was written.")
     fl, fr = list_images(args.left, "left"), list_images(args.right, "right")
     if len(fl) != len(fr):
         raise InputError(

@@ -3,7 +3,10 @@
 Runs the paper-003 pipeline on still images (each image on its own: no temporal filter) and
 prints per image the deviation (mm, seam minus arc centreline, + = image right), confidence,
 arc centreline and seam columns. ROI1 and the seam search band are located on the first image
-unless given.
+unless given (ROIs given must lie inside the image). Every image gets an entry: one where no
+seam can be measured (no arc, a black frame, no seam) is a hold (``deviation_mm`` null, with
+its ``reason``); a file that is missing or not an image gets an ``error`` and makes the exit
+code 2 after the others were printed.
 """
 from __future__ import annotations
 
@@ -46,14 +49,18 @@ def run(args) -> int:
 
     if args.mm_per_px <= 0:
         raise InputError("--mm-per-px must be positive")
-    images, names = [], []
+    arc_roi, search_roi = parse_rect(args.arc_roi, "--arc-roi"), parse_rect(args.search_roi, "--search-roi")
+    model = load_model(args.model)
+    images, names, errors = [], [], {}
     for name in args.images:
         p = Path(name)
         if not p.exists():
-            raise InputError(f"{p} does not exist")
+            errors[str(p)] = f"{p} does not exist"
+            continue
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
         if img is None:
-            raise InputError(f"{p} is not a readable image (PNG, JPEG, TIFF, BMP)")
+            errors[str(p)] = f"{p} is not a readable image (PNG, JPEG, TIFF, BMP)"
+            continue
         if img.ndim == 3 and img.shape[2] == 4:
             img = img[:, :, :3]
         images.append(img)
@@ -62,11 +69,18 @@ def run(args) -> int:
     if len(shapes) > 1:
         raise InputError("the images have different sizes; the ROIs are set once per sensor, so run them separately: "
                          + ", ".join(f"{n} {im.shape[1]}x{im.shape[0]}" for n, im in zip(names, images)))
-    cfg = SeamConfig(arc_roi=parse_rect(args.arc_roi, "--arc-roi"), search_roi=parse_rect(args.search_roi, "--search-roi"),
-                     mm_per_px=args.mm_per_px, min_confidence=args.min_confidence)
-    results = process_images(images, load_model(args.model), cfg)
+    cfg = SeamConfig(arc_roi=arc_roi, search_roi=search_roi, mm_per_px=args.mm_per_px,
+                     min_confidence=args.min_confidence)
+    # the ROIs are checked against the image size here (InputError naming both)
+    results = dict(zip(names, process_images(images, model, cfg))) if images else {}
     frames = []
-    for name, r in zip(names, results):
+    for name in (str(Path(n)) for n in args.images):
+        if name in errors:
+            frames.append({"image": name, "deviation_mm": None, "confidence": 0.0, "arc_u_px": None,
+                           "seam_u_px": None, "seam_v_px": None, "seam_tip_u_px": None, "valid": False,
+                           "reason": "", "error": errors[name]})
+            continue
+        r = results[name]
         frames.append({
             "image": name,
             "deviation_mm": r.raw_deviation_mm if r.valid else None,
@@ -84,7 +98,11 @@ def run(args) -> int:
         print(json.dumps({"frames": frames, "mm_per_px": args.mm_per_px}, indent=2))
     else:
         for f in frames:
+            if f.get("error"):
+                continue
             dev = f"{f['deviation_mm']:+.3f} mm" if f["deviation_mm"] is not None else "hold"
             print(f"{f['image']}: {dev}  confidence {f['confidence']:.2f}"
                   + (f"  ({f['reason']})" if f["reason"] else ""))
+    if errors:  # every readable image was processed (and printed); the exit code says some were not
+        raise InputError("; ".join(errors.values()))
     return 0

@@ -349,6 +349,8 @@ def process_images(images: list[np.ndarray], model: SeamModel, config: SeamConfi
     cfg = config or SeamConfig()
     cfg = SeamConfig(**{**cfg.__dict__, "filter": FilterParams(mode="none", confirm_frames=1, gate_mm=1e9)})
     pipe = SeamPipeline(model, cfg, scale)
+    if images:
+        pipe.check_rois(images[0].shape)  # InputError when a given ROI does not fit the image
     out = []
     for i, img in enumerate(images):
         pipe.filter.reset()

@@ -90,9 +90,14 @@ def guided_pairs(
     m[y0:y0 + rh, x0:x0 + rw] = 255
     if mask_left is not None:
         m &= np.asarray(mask_left, np.uint8)
-    corners = cv2.goodFeaturesToTrack(grey_left, cfg.max_corners, cfg.quality, cfg.min_distance_px,
-                                      mask=m, blockSize=cfg.block_size)
-    cand = corners.reshape(-1, 2).astype(float) if corners is not None else np.zeros((0, 2))
+    # corners inside the candidate region only: the eigenvalue map is computed on that region
+    # grown by a margin (the block and the Sobel aperture), which gives the same corners as the
+    # whole image at a fraction of the cost
+    cx0, cy0, cx1, cy1 = _grow((x0, y0, x0 + rw, y0 + rh), cfg.block_size + 3, w, h)
+    corners = cv2.goodFeaturesToTrack(np.ascontiguousarray(grey_left[cy0:cy1, cx0:cx1]), cfg.max_corners,
+                                      cfg.quality, cfg.min_distance_px, mask=np.ascontiguousarray(m[cy0:cy1, cx0:cx1]),
+                                      blockSize=cfg.block_size)
+    cand = corners.reshape(-1, 2).astype(float) + [cx0, cy0] if corners is not None else np.zeros((0, 2))
     pts = np.concatenate([sl, cand])
     is_seed = np.concatenate([np.ones(len(sl), bool), np.zeros(len(cand), bool)])
     par = sr - sl
@@ -106,26 +111,50 @@ def guided_pairs(
     pts, is_seed, pred = pts[ok], is_seed[ok], pts[ok] + np.column_stack([px[ok], py[ok]])
     if len(pts) == 0:
         return empty
+    # band-pass and track on the part of both images around the points only (the right image
+    # is pre-warped into the left frame): the margin keeps the filters' and the pyramid's
+    # borders far from every window a kept track can reach (a track farther than 1.5 windows
+    # from its prediction is rejected below)
+    allp = np.concatenate([pts, pred])
+    bx0, by0, bx1, by1 = _grow((int(np.floor(allp[:, 0].min())), int(np.floor(allp[:, 1].min())),
+                                int(np.ceil(allp[:, 0].max())) + 1, int(np.ceil(allp[:, 1].max())) + 1),
+                               _track_margin(cfg), w, h)
+    gl = np.ascontiguousarray(grey_left[by0:by1, bx0:bx1])
+    gr = np.ascontiguousarray(grey_right_warped[by0:by1, bx0:bx1])
     if cfg.highpass_sigma_px > 0:
-        grey_left = _highpass(grey_left, cfg.highpass_sigma_px)
-        grey_right_warped = _highpass(grey_right_warped, cfg.highpass_sigma_px)
-    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
-    p1 = pred.astype(np.float32).reshape(-1, 1, 2)
+        gl = _highpass(gl, cfg.highpass_sigma_px)
+        gr = _highpass(gr, cfg.highpass_sigma_px)
+    off = np.array([bx0, by0], float)
+    p0 = (pts - off).astype(np.float32).reshape(-1, 1, 2)
+    p1 = (pred - off).astype(np.float32).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
     win = (cfg.win_px, cfg.win_px)
-    fwd, st1, _ = cv2.calcOpticalFlowPyrLK(grey_left, grey_right_warped, p0, p1.copy(), winSize=win,
+    fwd, st1, _ = cv2.calcOpticalFlowPyrLK(gl, gr, p0, p1.copy(), winSize=win,
                                            maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                                            minEigThreshold=cfg.min_eig)
-    bwd, st2, _ = cv2.calcOpticalFlowPyrLK(grey_right_warped, grey_left, fwd, p0.copy(), winSize=win,
+    bwd, st2, _ = cv2.calcOpticalFlowPyrLK(gr, gl, fwd, p0.copy(), winSize=win,
                                            maxLevel=cfg.levels, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                                            minEigThreshold=cfg.min_eig)
-    fb = np.linalg.norm(bwd.reshape(-1, 2) - pts, axis=1)
+    fb = np.linalg.norm(bwd.reshape(-1, 2) + off - pts, axis=1)
     good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < cfg.fb_max_px)
-    fr = fwd.reshape(-1, 2)
+    fr = fwd.reshape(-1, 2) + off
     good &= (fr[:, 0] >= 0) & (fr[:, 0] <= w - 1) & (fr[:, 1] >= 0) & (fr[:, 1] <= h - 1)
     # a track must stay near its prediction (the field is smooth; a jump is a wrong basin)
     good &= np.linalg.norm(fr - pred, axis=1) < 3.0 * cfg.win_px / 2
     return GuidedPairs(pts[good], fr[good], is_seed[good], fb[good], int(len(cand)))
+
+
+def _grow(box: tuple[int, int, int, int], margin: int, w: int, h: int) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) grown by ``margin`` px and clipped to a w x h image."""
+    x0, y0, x1, y1 = box
+    return max(0, x0 - margin), max(0, y0 - margin), min(w, x1 + margin), min(h, y1 + margin)
+
+
+def _track_margin(cfg: GuidedConfig) -> int:
+    """Crop margin (px) for tracking: the high-pass kernel radius (4 sigma), the window at the
+    coarsest pyramid level, the largest accepted jump (1.5 windows) and the pyramid's border."""
+    return int(np.ceil(4 * max(cfg.highpass_sigma_px, 0) + (cfg.win_px + 2) * 2 ** cfg.levels
+                       + 1.5 * cfg.win_px + 8 * 2 ** cfg.levels))
 
 
 def _highpass(grey: np.ndarray, sigma: float) -> np.ndarray:

@@ -187,6 +187,9 @@ def test_live_source_preview_and_capture(qtbot, page, env):
     # a laser-off frame: the preview says there is no line
     page._last_preview_t = 0.0
     page._on_frame(sc.render(0))
+    print("DBG", page._preview_key, page._preview_running(), page._preview_task, page._last_preview_t, page._task)
+    qtbot.wait(3000)
+    print("DBG2", page._preview_key, page._preview_running(), page._preview_result and page._preview_result["message"][:80])
     qtbot.waitUntil(lambda: page._preview_key == ("live", 0) and not page._preview_running(), timeout=30000)
     text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
     assert "no laser line" in text[0]

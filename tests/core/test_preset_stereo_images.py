@@ -200,3 +200,18 @@ def test_scene_frames_and_truth(scene, frames):
     json.dumps(f.meta)  # JSON-serialisable
     live = DotPlanesScene(first_mm=FIRST, step_mm=STEP, n_planes=N_PLANES, hold_frames=3)
     assert [live.plane_of(i) for i in range(7)] == [0, 0, 0, 1, 1, 1, 2]
+
+
+def test_pitch_that_contradicts_the_target_is_refused(tmp_path, capsys):
+    """A --pitch-mm that does not match the target definition is refused, not silently applied."""
+    from app.cli import main
+
+    left, right = tmp_path / "l", tmp_path / "r"
+    left.mkdir()
+    right.mkdir()
+    out = tmp_path / "preset.json"
+    out.write_text("previous")
+    rc = main(["calibrate", "preset-stereo", "--left", str(left), "--right", str(right), "--pitch-mm", "2",
+               "--out", str(out)])
+    assert rc == 2 and "does not match the target" in capsys.readouterr().err
+    assert out.read_text() == "previous"
