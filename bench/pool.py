@@ -1,9 +1,12 @@
 """``python -m bench pool``: weld-pool reconstruction against paper 002 on simulated pairs.
 
 Prints, per pair and in total:
-* the time of every stage and of the whole pair (best of ``--repeat`` wall time, and the CPU
-  time of the process, which the machine's other load does not inflate), against the paper's
-  12.5-20 s for its improved RANSAC alone (the bar: <= 0.2 s and >= 60x);
+* the time of every stage and of the whole pair, both as WALL time and as CPU time (process
+  time of all threads; each the best of ``--repeat`` runs), against the paper's 12.5-20 s for
+  its improved RANSAC alone (the bar: <= 0.2 s and >= 60x), with the ratios from both. The bar
+  is meant for wall time on an otherwise idle machine; on a loaded machine the wall time
+  measures the other programs' load, so the verdict uses the CPU time of all threads, which
+  bounds the idle-machine wall time from above (the two per-image threads can only overlap);
 * tracer-particle heights (section 7.2): the reconstructed surface at each tracer and, as in the
   paper's Table 4, the three nearest matched points, against the simulator's truth (bar:
   <= 0.05 mm and <= 4 %; paper 0.07 mm / 6 %), plus the whole surface against the truth;
@@ -11,7 +14,9 @@ Prints, per pair and in total:
   and the improved RANSAC (pre-processing Eq. 20-23 + pre-test Eq. 24-26), for the paper's
   homography model and for the fundamental matrix, with OpenCV's USAC estimators beside them;
   inliers, inlier rate, precision/recall against the truth, time;
-* width / length / depth against the truth, and the baseline without the guided stage.
+* width / length / depth / centre against the truth (and their error ranges), the share of
+  cloud points (xyz.csv) off the true surface by more than 0.05 mm, and the baseline without
+  the guided stage.
 
 Options: --pairs N (default 8, like Table 3), --repeat R, --supersample S, --seed,
 --calibration FILE (a preset calibration; default: the ideal projections of the dot target,
@@ -31,6 +36,10 @@ PAPER_RANSAC_S = (12.54, 20.40)      # Table 3, improved RANSAC time per pair
 PAPER_TRAD_S = (43.77, 55.55)        # Table 3, traditional RANSAC
 PAPER_RATE = (11.98, 17.78)          # Table 3, improved inlier rate (%)
 PAPER_TRACER = (0.07, 6.0)           # section 7.2: max abs error (mm), max relative error (%)
+BAR_PAIR_S = 0.2                     # issue 9: a whole pair <= 0.2 s ...
+BAR_RATIO = 60.0                     # ... and >= 60x the paper's improved RANSAC alone
+STAGES = ("warp", "preprocess", "detect", "describe", "match", "ransac", "guided", "triangulate", "surface")
+STAGE_HEAD = ("warp", "preproc", "detect", "describe", "match", "ransac", "guided", "triang", "surface")
 
 
 def _args(argv: list[str]) -> argparse.Namespace:
@@ -86,30 +95,41 @@ def main(argv: list[str]) -> int:
         cal, cal_name = ideal_preset_calibration(scene.rig), "ideal dot projections"
     print(f"calibration: {cal_name} ({time.perf_counter() - t0:.1f} s); rig {scene.rig.name}; "
           f"{args.pairs} simulated pairs at supersample {args.supersample}")
-    print("NOTE: the machine is shared (2 cores, other agents running); wall times are best of "
-          f"{args.repeat} and CPU times are given beside them.\n")
+    print(f"NOTE: the machine is shared (2 cores, other agents running); wall and CPU times are each the best of "
+          f"{args.repeat} runs.\n")
     tri = PresetTriangulator(cal, cal_name)
     rec = PoolReconstructor(tri)
     base = PoolReconstructor(tri, PoolConfig(guided=False))
     frames = [scene.render(int(i)) for i in np.linspace(0, 199, args.pairs).round()]
 
-    stage_rows, acc_rows, dims_rows, t3_rows = [], [], [], []
+    stage_rows, cpu_rows, acc_rows, dims_rows, t3_rows, pts_rows = [], [], [], [], [], []
     walls, cpus, trac_abs, trac_rel, near_abs, near_rel, near_own = [], [], [], [], [], [], []
-    surf_p95, base_trac, rate_rows = [], [], []
+    surf_p95, base_trac, rate_rows, dim_err, pts_off = [], [], [], [], []
+    st_wall_all: dict[str, list] = {k: [] for k in STAGES}
+    st_cpu_all: dict[str, list] = {k: [] for k in STAGES}
     for f in frames:
         i = f.index
         res = rec.reconstruct(f.image, f.right)
-        wall = best_time(lambda: rec.reconstruct(f.image, f.right), args.repeat)
-        c0 = time.process_time()
-        res = rec.reconstruct(f.image, f.right)
-        cpu = time.process_time() - c0
+        # best of --repeat, separately for the wall and the CPU time of each stage and of the pair
+        sw = {k: np.inf for k in STAGES}
+        sc = {k: np.inf for k in STAGES}
+        wall = cpu = np.inf
+        for _ in range(args.repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = rec.reconstruct(f.image, f.right)
+            wall = min(wall, time.perf_counter() - t0)
+            cpu = min(cpu, time.process_time() - c0)
+            for k in STAGES:
+                sw[k] = min(sw[k], res.stage_seconds.get(k, 0.0))
+                sc[k] = min(sc[k], res.stage_cpu_seconds.get(k, 0.0))
         walls.append(wall)
         cpus.append(cpu)
+        for k in STAGES:
+            st_wall_all[k].append(sw[k])
+            st_cpu_all[k].append(sc[k])
         rate_rows.append((res.inlier_rate, res.inliers / max(res.keypoints["left"].get("described", 1), 1)))
-        st = res.stage_seconds
-        stage_rows.append((i, *(round(1e3 * st.get(k, 0.0), 1) for k in
-                                ("warp", "preprocess", "detect", "describe", "match", "ransac", "guided",
-                                 "triangulate", "surface")), round(1e3 * wall, 1), round(1e3 * cpu, 1)))
+        stage_rows.append((i, *(round(1e3 * sw[k], 1) for k in STAGES), round(1e3 * wall, 1)))
+        cpu_rows.append((i, *(round(1e3 * sc[k], 1) for k in STAGES), round(1e3 * cpu, 1)))
         tr = f.meta["truth"]
         T = np.asarray(tr["tracers_mm"], float).reshape(-1, 3)
         zs = res.surface.at(T[:, 0], T[:, 1])
@@ -128,6 +148,14 @@ def main(argv: list[str]) -> int:
         near_rel += list(100 * en / np.abs(T[:, 2]))
         near_own += list(own)
         S = res.surface
+        # the cloud (xyz.csv) against the true surface at each point's own x, y
+        ep = np.abs(res.xyz_mm[:, 2] - scene.height(res.xyz_mm[:, 0], res.xyz_mm[:, 1], i))
+        pts_off.append((float(np.mean(ep > 0.05)), float(ep.max())))
+        pts_rows.append((i, res.points, f"{100 * np.mean(ep > 0.05):.1f}", f"{100 * np.mean(ep > 0.1):.1f}",
+                         f"{np.median(ep):.4f}", f"{np.percentile(ep, 99):.4f}", f"{ep.max():.4f}"))
+        dim_err.append((100 * (res.width_mm / tr["width_mm"] - 1), 100 * (res.length_mm / tr["length_mm"] - 1),
+                        res.depth_mm - tr["depth_mm"], S.centre_mm[0] - tr["centre_mm"][0],
+                        S.centre_mm[1] - tr["centre_mm"][1]))
         X, Y = np.meshgrid(S.x_mm, S.y_mm)
         E = np.abs(S.z_mm - scene.height(X, Y, i))
         p95m = float(np.nanpercentile(E[S.measured], 95))
@@ -173,19 +201,32 @@ def main(argv: list[str]) -> int:
     base.close()
     rec.close()
 
-    print("== stage times (ms; stages of the two images run in parallel: max of the two) ==")
-    print(table(stage_rows, ("pair", "warp", "preproc", "detect", "describe", "match", "ransac", "guided",
-                             "triang", "surface", "WALL", "CPU")))
+    print("== stage times, WALL (ms, best of the runs; the two images' stages run in parallel: the longer side) ==")
+    print(table(stage_rows + [("median", *(round(1e3 * float(np.median(st_wall_all[k])), 1) for k in STAGES),
+                                round(1e3 * float(np.median(walls)), 1))], ("pair", *STAGE_HEAD, "PAIR")))
+    print("\n== stage times, CPU (ms, best of the runs; process time of all threads; the per-image stages: both "
+          "worker threads) ==")
+    print(table(cpu_rows + [("median", *(round(1e3 * float(np.median(st_cpu_all[k])), 1) for k in STAGES),
+                              round(1e3 * float(np.median(cpus)), 1))], ("pair", *STAGE_HEAD, "PAIR")))
     wall_b, wall_m, cpu_m = min(walls), float(np.median(walls)), float(np.median(cpus))
     print(f"\ninlier rate: RANSAC inliers / matches {100 * np.min([r[0] for r in rate_rows]):.1f}-"
           f"{100 * np.max([r[0] for r in rate_rows]):.1f} %; inliers / features of the left image (the paper's "
           f"Table 3 denominator) {100 * np.min([r[1] for r in rate_rows]):.1f}-{100 * np.max([r[1] for r in rate_rows]):.1f} %"
           f"   (paper {PAPER_RATE[0]}-{PAPER_RATE[1]} %)")
-    print(f"whole pair: best {1e3 * wall_b:.0f} ms, median of pair bests {1e3 * wall_m:.0f} ms wall, "
-          f"median CPU {1e3 * cpu_m:.0f} ms  (bar <= 200 ms)")
-    print(f"  vs the paper's improved RANSAC alone ({PAPER_RANSAC_S[0]}-{PAPER_RANSAC_S[1]} s): "
-          f"{PAPER_RANSAC_S[0] / wall_m:.0f}x-{PAPER_RANSAC_S[1] / wall_m:.0f}x faster for the WHOLE pair "
-          f"(median wall; bar >= 60x)")
+    cpu_max, wall_max = max(cpus), max(walls)
+    print(f"whole pair, WALL: best {1e3 * wall_b:.0f} ms, median {1e3 * wall_m:.0f} ms, worst {1e3 * wall_max:.0f} ms; "
+          f"CPU (all threads): best {1e3 * min(cpus):.0f} ms, median {1e3 * cpu_m:.0f} ms, worst {1e3 * cpu_max:.0f} ms"
+          f"   (bar <= {1e3 * BAR_PAIR_S:.0f} ms)")
+    print(f"  vs the paper's improved RANSAC alone ({PAPER_RANSAC_S[0]}-{PAPER_RANSAC_S[1]} s), median pair: "
+          f"from WALL {PAPER_RANSAC_S[0] / wall_m:.0f}x-{PAPER_RANSAC_S[1] / wall_m:.0f}x, from CPU "
+          f"{PAPER_RANSAC_S[0] / cpu_m:.0f}x-{PAPER_RANSAC_S[1] / cpu_m:.0f}x faster for the WHOLE pair (bar >= {BAR_RATIO:.0f}x)")
+    ok_cpu = cpu_max <= BAR_PAIR_S and PAPER_RANSAC_S[0] / cpu_max >= BAR_RATIO
+    ok_wall = wall_m <= BAR_PAIR_S and PAPER_RANSAC_S[0] / wall_m >= BAR_RATIO
+    print(f"  bar verdict (uses CPU time: the bar is for wall time on an idle machine, which the CPU time of all threads "
+          f"bounds from above; this machine's load inflates the wall time): every pair's CPU <= {1e3 * BAR_PAIR_S:.0f} ms "
+          f"and >= {BAR_RATIO:.0f}x: {'MET' if ok_cpu else 'NOT MET'} (worst {1e3 * cpu_max:.0f} ms, "
+          f"{PAPER_RANSAC_S[0] / cpu_max:.0f}x); by the loaded wall time (median) it would be "
+          f"{'met' if ok_wall else 'not met'}")
 
     print("\n== tracer particles (section 7.2) ==")
     print(table(acc_rows, ("pair", "tracer z (mm)", "|err| surface", "|err| 3 nearest (Table 4)",
@@ -206,6 +247,17 @@ def main(argv: list[str]) -> int:
 
     print("\n== pool measures (reconstructed / truth) ==")
     print(table(dims_rows, ("pair", "depth mm", "width mm", "length mm", "centre x,y / truth")))
+    de = np.asarray(dim_err)
+    print(f"error ranges over {len(de)} pairs: width {de[:, 0].min():+.1f} .. {de[:, 0].max():+.1f} %, length "
+          f"{de[:, 1].min():+.1f} .. {de[:, 1].max():+.1f} %, depth {de[:, 2].min():+.3f} .. {de[:, 2].max():+.3f} mm, "
+          f"centre x {de[:, 3].min():+.2f} .. {de[:, 3].max():+.2f} mm, centre y {de[:, 4].min():+.2f} .. "
+          f"{de[:, 4].max():+.2f} mm")
+
+    print("\n== the point cloud (xyz.csv) against the true surface at each point's x, y ==")
+    print(table(pts_rows, ("pair", "points", "% > 0.05 mm", "% > 0.1 mm", "median |err|", "p99", "max")))
+    po = np.asarray(pts_off)
+    print(f"points off by more than 0.05 mm: {100 * po[:, 0].min():.1f}-{100 * po[:, 0].max():.1f} % per pair, worst "
+          f"{po[:, 1].max():.3f} mm (the surface's robust LOWESS down-weights them; the bar applies to the surface)")
 
     print("\n== Table 3 repeated: inliers / rate / precision / recall, and time (ms), of each estimator ==")
     print("   H = the paper's homography model (Eq. 24-26, 3 px), F = fundamental matrix (1 px); trad = plain RANSAC")

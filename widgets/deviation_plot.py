@@ -41,7 +41,10 @@ class DeviationPlot(QWidget):
         self.glw.ci.layout.setRowStretchFactor(0, 3)
         self.glw.ci.layout.setRowStretchFactor(1, 1)
         self.p_conf.setXLink(self.p_dev)
-        self.p_dev.setLabel("left", "deviation", units="mm")
+        self.p_dev.setLabel("left", "deviation (mm)")
+        for ax in ("left", "bottom"):  # values are mm already: no SI prefix ("mmm"), no rescaling
+            self.p_dev.getAxis(ax).enableAutoSIPrefix(False)
+            self.p_conf.getAxis(ax).enableAutoSIPrefix(False)
         self.p_dev.showGrid(x=True, y=True, alpha=0.25)
         self.p_dev.addLegend(offset=(8, 8))
         self.p_conf.setLabel("left", "confidence")
@@ -58,6 +61,7 @@ class DeviationPlot(QWidget):
         self.conf = self.p_conf.plot([], [], pen=pg.mkPen(CONF_COLOUR, width=1.2))
         self.threshold = self.p_conf.addLine(y=min_confidence, pen=pg.mkPen(HOLD_COLOUR, width=1,
                                                                                 style=pg.QtCore.Qt.PenStyle.DotLine))
+        self._idle_range()
         self._timer = QTimer(self)
         self._timer.timeout.connect(self._redraw)
         self._timer.start(int(1000 / max_fps))
@@ -69,10 +73,16 @@ class DeviationPlot(QWidget):
                           np.nan if truth_mm is None else float(truth_mm)))
         self._dirty = True
 
+    def _idle_range(self) -> None:
+        """Without data: the offset limit's range (+/- 2.5 mm) over the first 50 mm of travel."""
+        self.p_dev.setYRange(-2.6, 2.6, padding=0)
+        self.p_dev.setXRange(0.0, 50.0, padding=0)
+
     def clear(self) -> None:
         self._buf.clear()
         self._dirty = True
         self._redraw()
+        self._idle_range()
 
     def set_min_confidence(self, value: float) -> None:
         self.threshold.setValue(value)
@@ -95,6 +105,7 @@ class DeviationPlot(QWidget):
                 c.setData([], [])
             return
         x, dev, conf, truth = d.T
+        self.p_dev.enableAutoRange()
         if np.isnan(dev).all():
             self.curve.setData([], [])
         else:

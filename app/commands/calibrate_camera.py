@@ -5,8 +5,12 @@
     weldscope calibrate camera --images NEW_DIR --target ... --verify camera.json     # no solve, no write
 
 cols/rows count inner corners (chessboard, ChArUco) or circles. Exit code 2 with a message
-naming the images when too few views are detected; the output file is written atomically only
-after a successful solve, so a previous calibration is never damaged.
+naming the images when too few views are detected, and when the solve is implausible (RMS far
+above the detector's error, undetermined or absurd focal lengths, views that disagree with the
+model: usually a wrong pattern kind or size; the message names what looks wrong and, when it
+can find it, the target that is in the images). ``--force`` saves an implausible result anyway
+(the file records it). The output file is written atomically only after an accepted solve, so a
+previous calibration is never damaged.
 """
 from __future__ import annotations
 
@@ -15,10 +19,16 @@ import json
 import sys
 from pathlib import Path
 
+from dataclasses import replace
+
 from app.commands.target import add_target_options, spec_from_args
+from calibration_targets.spec import TargetSpec
 from core.calib.camera_file import camera_calibration_dict, load_camera_calibration, save_camera_calibration
-from core.calib.detect import detect_files, list_images
-from core.calib.intrinsics import MIN_VIEWS, MODEL_CHOICES, calibrate_intrinsics, verify_intrinsics
+from core.calib.detect import Detection, detect_files, detect_target, list_images, read_image
+from core.calib.intrinsics import (
+    MIN_VIEWS, MODEL_CHOICES, ImplausibleCalibrationError, calibrate_intrinsics, verify_intrinsics,
+)
+from core.errors import InputError, WeldscopeError
 from core.progress import Progress
 
 
@@ -65,25 +75,82 @@ def _handler(args: argparse.Namespace) -> int:
     )
     if prog:
         print(file=sys.stderr)
+    refuse = bool(result.problems) and not args.force
     doc = camera_calibration_dict(
-        result, spec.to_dict(), camera_id=args.camera_id,
+        result, spec.to_dict(), camera_id=args.camera_id, forced=args.force,
         inputs={"images_dir": str(Path(args.images).resolve()), "images": [p.name for p in files]},
     )
-    out_path = save_camera_calibration(args.out, doc) if args.out else None
+    out_path = save_camera_calibration(args.out, doc) if args.out and not refuse else None
     if args.json:
         print(json.dumps({k: doc[k] for k in ("camera_matrix", "dist_coeffs", "image_size", "distortion_model", "rms_px",
                                              "holdout_rms_px", "per_view_rms_px", "std_intrinsics", "views_used",
-                                             "views_rejected", "warnings")}
+                                             "views_rejected", "warnings", "problems", "forced")}
                          | {"out": str(out_path) if out_path else None,
                             "not_detected": {d.name: d.message for d in failed}}, indent=2))
     else:
         print(f"target: {spec.label()}")
         print(f"images: {len(files)} in {args.images}; target detected in {len(dets) - len(failed)}")
-        for d in failed:
-            print(f"  not detected: {d.name}: {d.message}")
         print(result.summary())
-        print(f"wrote {out_path}" if out_path else "no --out given: nothing written")
+        if out_path:
+            print(f"wrote {out_path}" + (" (forced: the problems above are recorded in the file)" if result.problems else ""))
+        elif not refuse:
+            print("no --out given: nothing written")
+    if refuse:
+        hints = target_hints(files, dets, spec)
+        kept = (f" Nothing was written: {args.out} is unchanged." if args.out else " Nothing was written.")
+        raise ImplausibleCalibrationError(result, (hints + " " if hints else "") + kept.strip()
+                                          + " Use --force to save it anyway.")
     return 0
+
+
+def _alternatives(spec: TargetSpec) -> list[TargetSpec]:
+    """Targets that are often confused with ``spec``, most likely first: the other circle-grid
+    kind, and larger boards of the same kind (a detector can lock onto part of a larger grid)."""
+    out: list[TargetSpec] = []
+    if spec.kind in ("circles", "acircles"):
+        other = "acircles" if spec.kind == "circles" else "circles"
+        for c, r in ((spec.cols, spec.rows), (spec.rows, spec.cols)):
+            try:
+                out.append(replace(spec, kind=other, cols=c, rows=r, name="", circle_diameter_mm=0.0))
+            except InputError:
+                pass
+    if spec.kind == "chessboard":
+        sizes = [(spec.cols + i, spec.rows + j) for i in range(4) for j in range(4) if i or j]
+        sizes += [(c, r) for c, r in [(spec.cols - 1, spec.rows), (spec.cols, spec.rows - 1), (spec.cols - 1, spec.rows - 1)]
+                  if c >= 2 and r >= 2]
+        sizes.sort(key=lambda cr: -(cr[0] * cr[1]))
+        for c, r in sizes:
+            out.append(replace(spec, cols=c, rows=r, name=""))
+    return out
+
+
+def target_hints(files: list[Path], dets: list[Detection], spec: TargetSpec, max_images: int = 2) -> str:
+    """After an implausible solve: look for the target that is really in the images (fast search
+    on a few images) and say which options to use; also repeat the detector's own diagnosis."""
+    found_names = [d.name for d in dets if d.found][:max_images]
+    by_name = {p.name: p for p in files}
+    images = []
+    for name in found_names:
+        try:
+            images.append((name, read_image(by_name[name])))
+        except (KeyError, WeldscopeError):
+            continue
+    hint = ""
+    for alt in _alternatives(spec):
+        hits = [name for name, img in images if detect_target(img, alt, fast=True).found]
+        if images and len(hits) == len(images):
+            if alt.kind != spec.kind:
+                hint = (f"{'An' if alt.label()[0] in 'aeiou' else 'A'} {alt.label()} is in view of {', '.join(hits)}: use --pattern {alt.kind} "
+                        f"--cols {alt.cols} --rows {alt.rows} if that is your target.")
+            else:
+                hint = (f"A larger {alt.kind} with {alt.cols} x {alt.rows} "
+                        + ("inner corners" if alt.kind == "chessboard" else "points")
+                        + f" is in view of {', '.join(hits)}: use --cols {alt.cols} --rows {alt.rows} if that is your board.")
+            break
+    diag = [f"{d.name}: {d.message}" for d in dets if not d.found and "--cols" in (d.message or "")]
+    if diag:
+        hint += (" " if hint else "") + "The detector also says: " + diag[0] + "."
+    return hint
 
 
 def register_calibrate(sub) -> None:
@@ -103,6 +170,8 @@ def register_calibrate(sub) -> None:
     p.add_argument("--fix-aspect-ratio", action="store_true", help="force fx = fy")
     p.add_argument("--min-views", type=int, default=MIN_VIEWS, help=f"fewest usable views (default {MIN_VIEWS})")
     p.add_argument("--skip-unreadable", action="store_true", help="list unreadable images as failed instead of stopping")
+    p.add_argument("--force", action="store_true",
+                   help="save the result even when it does not look plausible (the problems are recorded in the file)")
     p.add_argument("--verify", metavar="CAL.json", help="report the error of this calibration on the images; no solve, no write")
     p.add_argument("--progress", action="store_true", help="show progress on stderr")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

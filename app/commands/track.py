@@ -11,6 +11,7 @@ import json
 import sys
 import time
 
+from core.errors import InputError
 
 
 def register(subparsers) -> None:
@@ -32,11 +33,42 @@ def register(subparsers) -> None:
     p.add_argument("--watchdog-ms", type=float, default=None,
                    help="hold when no frame was processed for this long (default: 3 frame periods, at least 100 ms)")
     p.add_argument("--heartbeat-hz", type=float, default=10.0)
+    p.add_argument("--ack-timeout-ms", type=float, default=300.0,
+                   help="alarm 'controller not answering' when a frame is not acknowledged for this long, once "
+                        "acknowledgements have been seen (default 300 ms; 0 = no alarm, for controllers that do not "
+                        "acknowledge every frame)")
+    p.add_argument("--require-acks", action="store_true",
+                   help="the controller acknowledges every frame: alarm also when it never answered "
+                        "(default with --port sim)")
     p.add_argument("--record", help="new folder: record frames, results and every sent frame")
     p.add_argument("--realtime", action="store_true", help="simulator/replay at their own frame rate")
     p.add_argument("--seed", type=int, default=0, help="simulator seed")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
+
+
+def _event_message(kind: str, info: dict) -> str | None:
+    """The stderr line for a link event (None: not reported)."""
+    port = info.get("port", "")
+    if kind == "disconnected":
+        return f"link: port {port} lost ({info['error']}); tracking continues, reconnecting"
+    if kind == "connected" and info.get("reconnect"):
+        return f"link: port {port} back"
+    if kind == "controller_silent":
+        last = info.get("last_ack_seq")
+        what = ("it has not acknowledged any frame yet" if info.get("never_acked")
+                else f"last acknowledged sequence {last}")
+        return (f"link: controller on {port} not answering: no acknowledgement for {info['silent_ms']:.0f} ms "
+                f"({what}); offsets are still sent, check the controller and the cable")
+    if kind == "controller_answering":
+        return (f"link: controller on {port} answering again after {info['silent_ms'] / 1000:.1f} s; "
+                f"{info['unacknowledged']} frames were not acknowledged")
+    if kind == "blocked":
+        return (f"link: {port} takes no data (the far end does not read, or flow control holds the line); "
+                "offsets are dropped until it does")
+    if kind == "unblocked":
+        return f"link: {port} takes data again"
+    return None
 
 
 def run(args) -> int:
@@ -72,14 +104,21 @@ def run(args) -> int:
         pair = PtyPair()
         port = pair.a
         controller = VirtualController(pair.b, args.baud, args.protocol, scene=getattr(source, "scene", None)).start()
+        from core.sim.controller import wait_for
+
+        # the controller listens before the first frame (opening a port discards what waits in it)
+        wait_for(lambda: controller.stats().connected, 5.0)
 
     def on_event(kind: str, info: dict) -> None:
-        if kind == "disconnected":
-            print(f"link: port {info['port']} lost ({info['error']}); tracking continues, reconnecting", file=sys.stderr)
-        elif kind == "connected" and info.get("reconnect"):
-            print(f"link: port {info['port']} back", file=sys.stderr)
+        msg = _event_message(kind, info)
+        if msg:
+            print(msg, file=sys.stderr, flush=True)
 
-    link = SerialLink(port, args.baud, args.protocol, safety, on_event=on_event)
+    if args.ack_timeout_ms < 0:
+        raise InputError("--ack-timeout-ms must be 0 (no alarm) or positive")
+    link = SerialLink(port, args.baud, args.protocol, safety, on_event=on_event,
+                      ack_timeout_s=args.ack_timeout_ms / 1000.0 if args.ack_timeout_ms else None,
+                      require_acks=bool(args.require_acks or controller is not None))
     recorder = None
     if args.record:
         from core.io.recording import RecordingWriter
@@ -128,6 +167,9 @@ def run(args) -> int:
             print(f"recorded {out['recorded_frames']} frames to {args.record}"
                   + (f" ({out['recorded_frames_dropped']} skipped: the disk could not keep up; results and "
                      "every sent frame are all recorded)" if out.get("recorded_frames_dropped") else ""))
+        if out.get("controller_silences") or out.get("unacknowledged") or out.get("dropped_blocked"):
+            print(f"controller silent {out.get('controller_silences', 0)} times, {out.get('unacknowledged', 0)} frames "
+                  f"not acknowledged, {out.get('dropped_blocked', 0)} offsets dropped on a blocked line")
         if "controller" in out:
             print(f"simulated controller: {out['controller']}")
     return 0

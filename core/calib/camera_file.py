@@ -1,7 +1,8 @@
 """The camera calibration file: versioned JSON (format documented in docs/calibration-files.md).
 
 ``camera_calibration_dict(result, ...)`` builds the document, ``save_camera_calibration`` writes
-it atomically (an existing file is replaced only by a complete new one), and
+it atomically (an existing file is replaced only by a complete new one) and refuses a document
+whose solve was implausible (``problems`` not empty) unless it was built with ``forced=True``, and
 ``load_camera_calibration(path, expected_size=...)`` reads and validates it, raising
 ``CompatibilityError`` naming both sizes when the file was made for another resolution.
 
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from core.camera import CameraModel
-from core.errors import CompatibilityError, InputError
+from core.errors import CalibrationError, CompatibilityError, InputError
 from core.io.atomic import write_json_atomic
 
 SCHEMA_VERSION = 1
@@ -48,8 +49,12 @@ def camera_calibration_dict(
     target: dict,
     camera_id: str | None = None,
     inputs: dict | None = None,
+    forced: bool = False,
 ) -> dict:
-    """The JSON document for an ``IntrinsicsResult`` (see docs/calibration-files.md)."""
+    """The JSON document for an ``IntrinsicsResult`` (see docs/calibration-files.md).
+
+    ``forced``: the technician chose to keep an implausible result (``result.problems``); the
+    file records it, and ``save_camera_calibration`` refuses such a document otherwise."""
     cam = result.camera
     d = {
         "schema_version": SCHEMA_VERSION,
@@ -71,6 +76,8 @@ def camera_calibration_dict(
         "coverage_fraction": float(result.coverage_fraction),
         "max_tilt_deg": float(result.max_tilt_deg),
         "warnings": list(result.warnings),
+        "problems": list(getattr(result, "problems", []) or []),
+        "forced": bool(forced and getattr(result, "problems", None)),
         "units": {"camera_matrix": "px", "dist_coeffs": "OpenCV (k1, k2, p1, p2, k3[, k4, k5, k6]), unitless",
                   "image_size": "px [width, height]", "rms_px": "px", "target": "mm"},
         "inputs": inputs or {},
@@ -80,8 +87,17 @@ def camera_calibration_dict(
 
 
 def save_camera_calibration(path: str | Path, document: dict) -> Path:
-    """Validate ``document`` and write it atomically to ``path``."""
+    """Validate ``document`` and write it atomically to ``path``.
+
+    Raises CalibrationError (nothing written, an existing file untouched) when the document
+    lists plausibility ``problems`` and was not built with ``forced=True``."""
     _validate(document, str(path))
+    problems = document.get("problems") or []
+    if problems and not document.get("forced"):
+        raise CalibrationError(
+            f"Not saved to {path}: the calibration does not look right: " + "; ".join(str(p) for p in problems)
+            + f" {Path(path).name} was left unchanged. Recalibrate with the right target, or save with --force "
+            "(CLI) to keep it anyway.")
     return write_json_atomic(path, document)
 
 

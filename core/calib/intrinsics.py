@@ -4,6 +4,11 @@
 fronto-parallel, one image size), solves with ``cv2.calibrateCameraExtended`` (so that the
 per-parameter standard deviations come out), rejects outlier views by their reprojection
 error and re-solves, and measures a held-out (k-fold cross-validation) reprojection error.
+It then checks that the result is plausible (``plausibility_problems``: RMS far above what a
+detector gives, undetermined or absurd focal lengths, a principal point off the image, a
+distortion that folds the image, views that disagree with the fitted model) and lists what
+looks wrong in ``IntrinsicsResult.problems``; ``require_plausible`` turns them into an error
+(the CLI and the file writer refuse such a result unless forced).
 ``verify_intrinsics(camera, detections)`` reports the error of an existing calibration on new
 views without re-solving the intrinsics (only each board's pose is fitted).
 
@@ -29,6 +34,21 @@ RECOMMENDED_VIEWS = 10
 #: Smallest largest-tilt (deg) of a set before it is called fronto-parallel.
 MIN_TILT_DEG = 8.0
 
+#: RMS reprojection error (px) above which a result is refused: about 10x what the detectors
+#: give on sharp views (0.02-0.15 px), scaled up for images larger than 2000 px diagonal.
+RMS_LIMIT_PX = 1.5
+#: Plausible focal length range as a multiple of the larger image side: a horizontal field of
+#: view from about 2.5 deg (f = 23 x width) to about 150 deg (f = 0.15 x width).
+FOCAL_RANGE_REL = (0.15, 23.0)
+#: Plausible fx / fy (square pixels = 1; resampled video up to 2).
+ASPECT_RANGE = (0.5, 2.0)
+#: Relative 1-sigma of the focal length above which the camera is called undetermined.
+MAX_FOCAL_REL_STD = 0.05
+#: 1-sigma of the principal point above which it is called undetermined (fraction of the image side).
+MAX_PP_REL_STD = 0.10
+#: A distortion coefficient whose |value| is below this many sigma is "not determined".
+DETERMINED_SIGMA = 2.0
+
 _FIX_ALL_DIST = (cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST)
 
 #: Distortion models: name -> (OpenCV flags, estimated coefficient names, description).
@@ -43,6 +63,13 @@ DISTORTION_MODELS: dict[str, tuple[int, tuple[str, ...], str]] = {
 }
 MODEL_CHOICES = ("auto",) + tuple(DISTORTION_MODELS)
 
+#: Highest-order terms of a model (checked for being determined) and the model without them.
+_HIGH_ORDER: dict[str, tuple[tuple[str, ...], str]] = {
+    "standard": (("k3",), "radial2-tangential"),
+    "rational": (("k4", "k5", "k6"), "standard"),
+    "radial2": (("k2",), "radial1"),
+}
+
 #: Order of cv2.calibrateCameraExtended's stdDeviationsIntrinsics.
 _STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6",
               "s1", "s2", "s3", "s4", "tau_x", "tau_y")
@@ -51,7 +78,8 @@ _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
 
 def resolve_model(model: str, n_views: int) -> str:
-    """``auto`` -> "radial2" below 10 views (k3 and tangential terms fixed), else "standard"."""
+    """``auto`` -> "radial2" below 10 views (k3 and tangential terms fixed), else "standard"
+    (``calibrate_intrinsics`` then drops k3 when the views do not determine it)."""
     if model == "auto":
         return "radial2" if n_views < RECOMMENDED_VIEWS else "standard"
     if model not in DISTORTION_MODELS:
@@ -91,6 +119,10 @@ class IntrinsicsResult:
         warnings: plain advice about the set (few views, poor coverage, little tilt, ...).
         flags: the OpenCV flags used.
         solve_time_s: wall time of the whole computation.
+        problems: what makes the result implausible (empty = plausible); see
+            ``plausibility_problems``. A result with problems must not be saved unless forced.
+        n_images: views given (readable or not); n_detected: views with the target found.
+        model_note: why ``auto`` chose the model (empty otherwise).
     """
 
     camera: CameraModel
@@ -105,6 +137,24 @@ class IntrinsicsResult:
     flags: int
     solve_time_s: float
     max_tilt_deg: float = 0.0
+    problems: list[str] = field(default_factory=list)
+    n_images: int = 0
+    n_detected: int = 0
+    model_note: str = ""
+
+    @property
+    def plausible(self) -> bool:
+        return not self.problems
+
+    @property
+    def not_detected(self) -> list[ViewResult]:
+        """Views in which the target was not found (or the file could not be read)."""
+        return [v for v in self.views if not v.used and v.T_cam_board is None]
+
+    @property
+    def outliers(self) -> list[ViewResult]:
+        """Detected views left out of the solve (automatic outlier rejection)."""
+        return [v for v in self.views if not v.used and v.T_cam_board is not None]
 
     @property
     def used(self) -> list[ViewResult]:
@@ -125,8 +175,10 @@ class IntrinsicsResult:
     def summary(self) -> str:
         K, d = self.camera.K, self.camera.dist
         sd = self.std_intrinsics
-        lines = [
-            f"views used: {len(self.used)} of {len(self.views)}; distortion model: {self.model}",
+        lines = [f"NOT PLAUSIBLE: {p}" for p in self.problems[:-1]] + self.problems[-1:]  # the last: the cause
+        lines += [
+            f"views used: {len(self.used)} of {len(self.views)}; distortion model: {self.model}"
+            + (f" ({self.model_note})" if self.model_note else ""),
             f"RMS reprojection error: {self.rms_px:.3f} px"
             + (f"; held-out ({self.holdout_folds}-fold): {self.holdout_rms_px:.3f} px" if self.holdout_rms_px is not None else ""),
             f"fx {K[0, 0]:.2f} +- {sd.get('fx', 0):.2f} px, fy {K[1, 1]:.2f} +- {sd.get('fy', 0):.2f} px",
@@ -134,9 +186,11 @@ class IntrinsicsResult:
             "distortion: " + ", ".join(f"{n} {v:.5g}" for n, v in zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), d)),
             f"corner coverage of the image: {self.coverage_fraction:.0%}; largest board tilt: {self.max_tilt_deg:.0f} deg",
         ]
-        for v in self.rejected:
+        for v in self.not_detected:
+            lines.append(f"not detected: {v.name}: {v.reason}")
+        for v in self.outliers:
             lines.append(f"rejected {v.name}: {v.reason}")
-        lines += [f"warning: {w}" for w in self.warnings]
+        lines += [f"warning: {w}" for w in self.warnings if w not in self.problems]
         return "\n".join(lines)
 
 
@@ -219,44 +273,14 @@ def _outlier_threshold(rms: np.ndarray, floor_px: float) -> float:
     return max(2.5 * med, med + 4.0 * mad, floor_px)
 
 
-def calibrate_intrinsics(
-    detections: list[Detection],
-    model: str = "auto",
-    reject_outliers: bool = True,
-    outlier_floor_px: float = 0.1,
-    max_reject_fraction: float = 0.25,
-    holdout: bool = True,
-    holdout_folds: int = 5,
-    min_views: int = MIN_VIEWS,
-    fix_principal_point: bool = False,
-    fix_aspect_ratio: bool = False,
-    camera_id: str = "camera",
-    progress: Progress | None = None,
-) -> IntrinsicsResult:
-    """Solve the intrinsics from detected views (see the module docstring).
-
-    Args:
-        detections: one Detection per view (failed ones are listed as rejected).
-        model: a ``DISTORTION_MODELS`` name or "auto" (radial2 below 10 views, else standard).
-        reject_outliers: drop views whose RMS exceeds max(2.5 x median, median + 4 MAD,
-            ``outlier_floor_px``), worst first, re-solving after each, at most
-            ``max_reject_fraction`` of the views and never below ``min_views``.
-        holdout: compute the k-fold held-out RMS (each fold: solve without it, fit only the
-            board poses of the held-out views, measure their reprojection error).
-    """
-    t0 = time.perf_counter()
-    report(progress, 0.0, "checking the views")
-    good, size = check_view_set(detections, min_views)
-    model = resolve_model(model, len(good))
-    flags = DISTORTION_MODELS[model][0]
-    if fix_principal_point:
-        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
-    if fix_aspect_ratio:
-        flags |= cv2.CALIB_FIX_ASPECT_RATIO
-
+def _solve_rejecting(good: list[Detection], size: tuple[int, int], flags: int, reject_outliers: bool,
+                     outlier_floor_px: float, max_reject_fraction: float, min_views: int,
+                     progress: Progress | None, p0: float, p1: float):
+    """Solve, then drop the worst view while it is an outlier and re-solve (see
+    ``calibrate_intrinsics``). Returns (active indices, {index: reason}, solution)."""
     rejected: dict[int, str] = {}
     active = list(range(len(good)))
-    report(progress, 0.05, f"solving {len(active)} views")
+    report(progress, p0, f"solving {len(active)} views")
     sol = _solve([good[i] for i in active], size, flags)
     if reject_outliers:
         max_drop = int(np.floor(max_reject_fraction * len(good)))
@@ -269,8 +293,99 @@ def calibrate_intrinsics(
             idx = active.pop(worst)
             rejected[idx] = (f"outlier: {per_view[worst]:.3f} px RMS vs {np.median(per_view):.3f} px median "
                              f"(limit {thr:.3f} px)")
-            report(progress, 0.05 + 0.35 * len(rejected) / max(1, max_drop), f"re-solving without {good[idx].name or idx}")
+            report(progress, p0 + (p1 - p0) * len(rejected) / max(1, max_drop),
+                   f"re-solving without {good[idx].name or idx}")
             sol = _solve([good[i] for i in active], size, flags)
+    return active, rejected, sol
+
+
+def _std_dict(std_int: np.ndarray, model: str, fix_principal_point: bool) -> dict[str, float]:
+    names = ("fx", "fy", "cx", "cy") + DISTORTION_MODELS[model][1]
+    std = {n: float(std_int[_STD_NAMES.index(n)]) for n in names if _STD_NAMES.index(n) < len(std_int)}
+    if fix_principal_point:
+        std.pop("cx", None), std.pop("cy", None)
+    return std
+
+
+_DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+def undetermined_terms(model: str, dist: np.ndarray, std: dict[str, float],
+                       n_sigma: float = DETERMINED_SIGMA) -> list[tuple[str, float, float]]:
+    """High-order distortion terms of ``model`` that the views do not determine:
+    (name, value, 1-sigma) for each term with |value| < ``n_sigma`` x sigma (or sigma not finite)."""
+    terms, _simpler = _HIGH_ORDER.get(model, ((), ""))
+    out = []
+    d = np.asarray(dist, float).ravel()
+    for name in terms:
+        i = _DIST_NAMES.index(name)
+        val = float(d[i]) if i < len(d) else 0.0
+        sd = float(std.get(name, float("nan")))
+        if not np.isfinite(sd) or abs(val) < n_sigma * sd:
+            out.append((name, val, sd))
+    return out
+
+
+def calibrate_intrinsics(
+    detections: list[Detection],
+    model: str = "auto",
+    reject_outliers: bool = True,
+    outlier_floor_px: float = 0.1,
+    max_reject_fraction: float = 0.25,
+    holdout: bool = True,
+    holdout_folds: int = 5,
+    min_views: int = MIN_VIEWS,
+    fix_principal_point: bool = False,
+    fix_aspect_ratio: bool = False,
+    camera_id: str = "camera",
+    rms_limit_px: float | None = None,
+    progress: Progress | None = None,
+) -> IntrinsicsResult:
+    """Solve the intrinsics from detected views (see the module docstring).
+
+    Args:
+        detections: one Detection per view (failed ones are listed as not detected).
+        model: a ``DISTORTION_MODELS`` name or "auto": radial2 below 10 views; from 10 views
+            standard, or radial2-tangential when k3 is not determined (|k3| < 2 sigma).
+        reject_outliers: drop views whose RMS exceeds max(2.5 x median, median + 4 MAD,
+            ``outlier_floor_px``), worst first, re-solving after each, at most
+            ``max_reject_fraction`` of the views and never below ``min_views``.
+        holdout: compute the k-fold held-out RMS (each fold: solve without it, fit only the
+            board poses of the held-out views, measure their reprojection error).
+        rms_limit_px: RMS (px) above which the result is implausible; default
+            ``RMS_LIMIT_PX`` x max(1, image diagonal / 2000 px).
+
+    The result is returned even when it is implausible: ``result.problems`` says why, and
+    ``require_plausible(result)`` raises. Nothing here writes a file.
+    """
+    t0 = time.perf_counter()
+    report(progress, 0.0, "checking the views")
+    good, size = check_view_set(detections, min_views)
+    requested = model
+    model = resolve_model(model, len(good))
+    fix_flags = (cv2.CALIB_FIX_PRINCIPAL_POINT if fix_principal_point else 0) | \
+        (cv2.CALIB_FIX_ASPECT_RATIO if fix_aspect_ratio else 0)
+    flags = DISTORTION_MODELS[model][0] | fix_flags
+    active, rejected, sol = _solve_rejecting(good, size, flags, reject_outliers, outlier_floor_px,
+                                             max_reject_fraction, min_views, progress, 0.05, 0.35)
+    model_note = ""
+    if requested == "auto":
+        if model == "standard":
+            loose = undetermined_terms(model, sol[2], _std_dict(sol[5], model, fix_principal_point))
+            if loose:
+                name, val, sd = loose[0]
+                model_note = (f"auto: {name} = {val:.3g} +- {sd:.2g} is not determined by these views, "
+                              "so it is fixed at 0")
+                model = _HIGH_ORDER["standard"][1]
+                flags = DISTORTION_MODELS[model][0] | fix_flags
+                report(progress, 0.36, f"re-solving with the {model} model")
+                active, rejected, sol = _solve_rejecting(good, size, flags, reject_outliers, outlier_floor_px,
+                                                         max_reject_fraction, min_views, progress, 0.36, 0.42)
+            else:
+                k3, sd3 = float(sol[2][4]), _std_dict(sol[5], model, fix_principal_point).get("k3", float("nan"))
+                model_note = f"auto: k3 = {k3:.3g} +- {sd3:.2g} is determined"
+        else:
+            model_note = f"auto: below {RECOMMENDED_VIEWS} views"
     rms, K, dist, rvecs, tvecs, std_int, per_view = sol
     camera = CameraModel(K, dist, size, camera_id)
 
@@ -293,10 +408,7 @@ def calibrate_intrinsics(
             views.append(ViewResult(d.name, False, float("nan"), d.n_points, np.zeros((0, 2)), d.image_points,
                                     d.object_points, None, 0.0, d.message or "target not detected"))
 
-    names = ("fx", "fy", "cx", "cy") + DISTORTION_MODELS[model][1]
-    std = {n: float(std_int[_STD_NAMES.index(n)]) for n in names if _STD_NAMES.index(n) < len(std_int)}
-    if fix_principal_point:
-        std.pop("cx", None), std.pop("cy", None)
+    std = _std_dict(std_int, model, fix_principal_point)
 
     # Held-out cross-validation.
     hold_rms, folds = None, 0
@@ -321,18 +433,151 @@ def calibrate_intrinsics(
                 npts += len(res)
         hold_rms = float(np.sqrt(sq / npts)) if npts else None
 
-    # Advice.
+    # Plausibility, then advice.
+    n_detected = len(good)
+    n_readable = sum(1 for d in detections if tuple(d.image_size) != (0, 0))
+    problems = plausibility_problems(camera, rms, std, views, n_detected, len(detections), rms_limit_px,
+                                     fixed_pp=fix_principal_point, n_readable=n_readable)
     cov = CoverageMap(size, K=K, dist=dist)
     for d in used_dets:
         cov.add_view(d.image_points, d.object_points)
-    warnings = _advice(len(used_dets), model, cov, views, std, K, rms, hold_rms)
+    warnings = problems + _advice(len(used_dets), model, cov, views, std, K, dist, rms, hold_rms,
+                                  requested == "auto")
     report(progress, 1.0, "done")
     return IntrinsicsResult(camera, model, rms, views, std, hold_rms, folds, cov.fraction_covered(), warnings, flags,
-                            time.perf_counter() - t0, max((v.tilt_deg for v in views if v.used), default=0.0))
+                            time.perf_counter() - t0, max((v.tilt_deg for v in views if v.used), default=0.0),
+                            problems=problems, n_images=len(detections), n_detected=n_detected,
+                            model_note=model_note)
+
+
+# =========================================================================== plausibility
+def default_rms_limit_px(size: tuple[int, int]) -> float:
+    """``RMS_LIMIT_PX`` scaled up for images with a diagonal above 2000 px."""
+    return RMS_LIMIT_PX * max(1.0, float(np.hypot(*size)) / 2000.0)
+
+
+def _fov_deg(f_px: float, side_px: float) -> float:
+    return float(np.degrees(2 * np.arctan2(side_px / 2, f_px))) if f_px > 0 else float("nan")
+
+
+def _distortion_folds(camera: CameraModel) -> bool:
+    """True when the radial distortion mapping r -> r_d is not increasing somewhere inside the
+    image (the model would fold the image over itself: a fit gone wrong)."""
+    w, h = camera.size
+    K, d = camera.K, np.resize(np.asarray(camera.dist, float), 8)
+    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], float)
+    rmax = float(np.max(np.hypot((corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1])))
+    if not np.isfinite(rmax) or rmax <= 0:
+        return True
+    r = np.linspace(0, rmax, 400)
+    r2 = r * r
+    k1, k2, _p1, _p2, k3, k4, k5, k6 = d
+    num = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    den = 1 + k4 * r2 + k5 * r2 ** 2 + k6 * r2 ** 3
+    rd = r * num / den
+    return bool(np.any(np.diff(rd) <= 0) or np.any(den <= 0))
+
+
+def plausibility_problems(camera: CameraModel, rms_px: float, std: dict[str, float], views: list[ViewResult],
+                          n_detected: int, n_images: int, rms_limit_px: float | None = None,
+                          fixed_pp: bool = False, n_readable: int | None = None) -> list[str]:
+    """What makes a solved calibration implausible, each with its likely cause (empty: plausible).
+
+    Checks: RMS above ``rms_limit_px`` (the detectors give 0.02-0.3 px), used views above that
+    limit (their detections disagree with the model), fx/fy/cx/cy standard deviations that are
+    not finite or large (``MAX_FOCAL_REL_STD``, ``MAX_PP_REL_STD``), a focal length outside
+    ``FOCAL_RANGE_REL`` x the larger image side, fx/fy outside ``ASPECT_RANGE``, a principal
+    point outside the image, a radial distortion that folds the image over, and a target found
+    in under half of the readable images whose views fit poorly (RMS above a third of the
+    limit). When any
+    fires, a last entry names the likely cause (the target given is not the one in the images
+    when the points do not fit; too few / too similar views otherwise).
+    """
+    w, h = camera.size
+    K = camera.K
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    limit = default_rms_limit_px(camera.size) if rms_limit_px is None else float(rms_limit_px)
+    out: list[str] = []
+    misfit = False
+    if not np.isfinite(rms_px) or rms_px > limit:
+        out.append(f"the RMS reprojection error is {rms_px:.2f} px, far above what the detector gives on sharp "
+                   f"views (0.02-0.3 px; limit {limit:.1f} px): the detected points do not fit one camera")
+        misfit = True
+    bad = sorted((v for v in views if v.used and not (v.rms_px <= limit)), key=lambda v: -v.rms_px)
+    n_used = sum(v.used for v in views)
+    if bad:
+        names = ", ".join(f"{v.name or '?'} ({v.rms_px:.2f} px)" for v in bad[:6]) + (" ..." if len(bad) > 6 else "")
+        out.append(f"{len(bad)} of {n_used} used views disagree with the fitted model (RMS above {limit:.1f} px): "
+                   f"{names}")
+        misfit = True
+    readable = n_images if n_readable is None else n_readable
+    if not misfit and n_detected < 0.5 * max(readable, 1) and rms_px > limit / 3:
+        out.append(f"the target was found in only {n_detected} of {readable} readable images and those fit poorly "
+                   f"({rms_px:.2f} px RMS, limit {limit / 3:.2f} px when most images fail): the detections are "
+                   "not consistent")
+        misfit = True
+    undetermined = []
+    for name, val, rel in (("fx", fx, MAX_FOCAL_REL_STD), ("fy", fy, MAX_FOCAL_REL_STD)):
+        sd = std.get(name, float("nan"))
+        if not (np.isfinite(sd) and sd <= rel * abs(val)):
+            undetermined.append(f"{name} {val:.1f} +- {sd:.3g} px")
+    if not fixed_pp:
+        for name, val, side in (("cx", cx, w), ("cy", cy, h)):
+            sd = std.get(name, float("nan"))
+            if not (np.isfinite(sd) and sd <= MAX_PP_REL_STD * side):
+                undetermined.append(f"{name} {val:.1f} +- {sd:.3g} px")
+    if undetermined:
+        out.append("the views do not determine the camera (1-sigma: " + "; ".join(undetermined) + ")")
+    lo, hi = FOCAL_RANGE_REL
+    side = max(w, h)
+    for name, f, s in (("fx", fx, w), ("fy", fy, h)):
+        if not (lo * side <= f <= hi * side):
+            out.append(f"{name} {f:.1f} px means a field of view of {_fov_deg(f, s):.1f} deg over {s} px, "
+                       f"implausible for a lens (expected {lo:g}-{hi:g} x {side} px)")
+    aspect = fx / fy if fy > 0 else float("inf")
+    if not (ASPECT_RANGE[0] <= aspect <= ASPECT_RANGE[1]):
+        out.append(f"fx / fy = {aspect:.2f}: the pixels would be {max(aspect, 1 / aspect):.1f} times longer one "
+                   f"way than the other (expected {ASPECT_RANGE[0]:g}-{ASPECT_RANGE[1]:g})")
+    if not (0 <= cx <= w - 1 and 0 <= cy <= h - 1):
+        out.append(f"the principal point ({cx:.0f}, {cy:.0f}) px lies outside the {w}x{h} image")
+    if _distortion_folds(camera):
+        out.append("the fitted distortion folds the image over itself (the radial mapping is not monotonic "
+                   "inside the image)")
+    if out:
+        found = f"the target was found in {n_detected} of {n_images} images"
+        if misfit:
+            cause = (f"Likely cause: the target given is not the one in the images - a wrong pattern kind (e.g. a "
+                     f"symmetric circle grid for an asymmetric one) or a wrong board size, so the detector matched "
+                     f"the wrong points ({found}). Check the kind, cols/rows and square size against the print.")
+        else:
+            cause = (f"Likely cause: too few views, views that are too similar or too little tilted, or a wrong "
+                     f"target ({found}). Capture 15-25 views that fill the image, tilted 20-50 deg about both axes.")
+        out.append(cause)
+    return out
+
+
+def require_plausible(result: IntrinsicsResult) -> IntrinsicsResult:
+    """``result`` when it is plausible; raises ImplausibleCalibrationError naming the problems."""
+    if result.problems:
+        raise ImplausibleCalibrationError(result)
+    return result
+
+
+class ImplausibleCalibrationError(CalibrationError):
+    """A solve that ran but whose result does not look like a real camera (``.result`` holds it)."""
+
+    def __init__(self, result: IntrinsicsResult, extra: str = "") -> None:
+        self.result = result
+        text = "The calibration does not look right: " + "; ".join(result.problems[:-1] or result.problems)
+        if len(result.problems) > 1:
+            text += ". " + result.problems[-1]
+        if extra:
+            text += " " + extra
+        super().__init__(text)
 
 
 def _advice(n: int, model: str, cov: CoverageMap, views: list[ViewResult], std: dict, K: np.ndarray,
-            rms: float, hold_rms: float | None) -> list[str]:
+            dist: np.ndarray, rms: float, hold_rms: float | None, auto: bool = False) -> list[str]:
     w: list[str] = []
     if n < RECOMMENDED_VIEWS:
         w.append(f"Only {n} views were used: the result is uncertain (see the standard deviations). "
@@ -352,6 +597,14 @@ def _advice(n: int, model: str, cov: CoverageMap, views: list[ViewResult], std: 
                  "determined. Add views tilted 30-45 deg.")
     if std.get("fx", 0) > 0.005 * K[0, 0]:
         w.append(f"The focal length is uncertain by {std['fx'] / K[0, 0]:.1%} (1 sigma): add tilted views.")
+    loose = undetermined_terms(model, dist, std)
+    if loose:
+        simpler = _HIGH_ORDER[model][1]
+        terms = ", ".join(f"{nm} = {v:.3g} +- {sd:.2g}" for nm, v, sd in loose)
+        w.append(f"Distortion term{'s' if len(loose) > 1 else ''} {terms} (1 sigma) "
+                 f"{'are' if len(loose) > 1 else 'is'} not determined by these views (|value| < "
+                 f"{DETERMINED_SIGMA:g} sigma): use the simpler model (--model {simpler})"
+                 + ("" if auto else " or --model auto") + ".")
     if rms > 1.0:
         w.append(f"RMS {rms:.2f} px is high: check the square size in the target definition, image sharpness, "
                  "and that the board is flat.")
@@ -380,22 +633,27 @@ def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress
     """Reprojection error of ``camera`` on ``detections`` without re-solving the intrinsics.
 
     Raises CompatibilityError when the views' image size differs from the calibration's and
-    CalibrationError when no view has a detected target.
+    CalibrationError, naming the views and why each failed, when no view has a detected target.
+    Unreadable files (listed as failed detections of size 0 x 0) are skipped, not size-checked.
     """
     views: list[ViewResult] = []
     sq, npts, failed = 0.0, 0, 0
     for k, d in enumerate(detections):
         report(progress, k / max(1, len(detections)), f"view {k + 1}/{len(detections)}")
-        camera.check_size(d.image_size, what=f"image {d.name}" if d.name else "image")
+        if tuple(d.image_size) != (0, 0):  # (0, 0): an unreadable file, listed as a failed view
+            camera.check_size(d.image_size, what=f"image {d.name}" if d.name else "image")
         if not (d.found and d.n_points >= 4):
             failed += 1
             views.append(ViewResult(d.name, False, float("nan"), d.n_points, np.zeros((0, 2)), d.image_points,
                                     d.object_points, None, 0.0, d.message or "target not detected"))
             continue
         T = estimate_board_pose(d.object_points, d.image_points, camera.K, camera.dist)
-        rv, _ = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))
-        ok, rv, tv = cv2.solvePnP(np.asarray(d.object_points, float), np.asarray(d.image_points, float),
-                                  camera.K, camera.dist, rv, T[:3, 3].copy(), useExtrinsicGuess=True)
+        obj, img = np.asarray(d.object_points, float), np.asarray(d.image_points, float)
+        if T is None:
+            ok, rv, tv = cv2.solvePnP(obj, img, camera.K, camera.dist)
+        else:
+            rv, _ = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))
+            ok, rv, tv = cv2.solvePnP(obj, img, camera.K, camera.dist, rv, T[:3, 3].copy(), useExtrinsicGuess=True)
         res = _residuals(d, camera.K, camera.dist, rv, tv)
         Tv = T_from_rvec_tvec(rv, tv)
         r = float(np.sqrt((res ** 2).sum(axis=1).mean()))
@@ -404,7 +662,9 @@ def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress
         sq += float((res ** 2).sum())
         npts += len(res)
     if npts == 0:
+        listed = [f"{v.name or f'view {i + 1}'}: {v.reason}" for i, v in enumerate(views)]
         raise CalibrationError(
-            f"The target was not found in any of the {len(detections)} verification views; nothing to verify.")
+            f"The target was not found in any of the {len(detections)} verification views; nothing to verify. "
+            "Not detected: " + "; ".join(listed[:6]) + (" ..." if len(listed) > 6 else "") + ".")
     report(progress, 1.0, "done")
     return VerifyResult(float(np.sqrt(sq / npts)), views, len(detections), failed)

@@ -452,7 +452,9 @@ class SerialLink:
         t_raw = self._t_us_raw(m.t_capture)
         saved = (self.gate.last_valid_dy_mm, self.gate.last_valid_t)
         if self._last_off_us is not None and t_raw < self._last_off_us:
-            # captured before a frame already sent (out of order): never sent as fresh
+            # captured before a frame already sent (out of order): never sent as fresh, and
+            # stamped with the newest capture time sent (t_us never decreases)
+            t_raw = self._last_off_us
             f, kind = self.gate.stale(m, t_raw), "stale"
         else:
             f, kind = self.gate.offset(m, now, t_raw)

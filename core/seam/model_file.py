@@ -102,18 +102,44 @@ def load_model(path: str | Path | None = None) -> SeamModel:
         d = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise InputError(f"Seam model {p} cannot be read ({exc}); restore it or retrain.") from exc
-    if d.get("format") != FORMAT_NAME:
+    if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
+        d = d if isinstance(d, dict) else {}
         raise InputError(f"{p} is not a Weldscope seam model (format {d.get('format')!r}).")
-    if int(d.get("schema_version", 0)) > SCHEMA_VERSION:
-        raise CompatibilityError(f"{p} was written by a newer Weldscope (seam model schema {d['schema_version']}, "
+    try:
+        version = int(d.get("schema_version", 0))
+    except (TypeError, ValueError):
+        raise InputError(f"Seam model {p} has a schema_version that is not a number "
+                         f"({d.get('schema_version')!r}); restore the file or retrain.") from None
+    if version > SCHEMA_VERSION:
+        raise CompatibilityError(f"{p} was written by a newer Weldscope (seam model schema {version}, "
                                  f"this version reads {SCHEMA_VERSION}); update Weldscope.")
-    win = d.get("window", {})
-    if (win.get("width_px"), win.get("height_px")) != (WIN_W, WIN_H):
-        raise CompatibilityError(f"{p} classifies {win.get('width_px')}x{win.get('height_px')} windows; "
-                                 f"this version uses {WIN_W}x{WIN_H}. Retrain with 'weldscope train-seam'.")
+    fix = (f"Restore the file, or retrain with 'weldscope train-seam --out {p}' (or omit --model to use the "
+           "shipped model).")
+    missing = [k for k in ("window", "hog", "lbp") if not isinstance(d.get(k), dict)]
+    if missing:
+        raise InputError(f"Seam model {p} is incomplete: it lacks {', '.join(repr(k) for k in missing)} (a model "
+                         "file holds the window size and the HOG and LBP classifier weights, "
+                         f"docs/seam-tracking.md). {fix}")
+    win = d["window"]
+    size = (win.get("width_px"), win.get("height_px"))
+    if None in size:
+        raise InputError(f"Seam model {p} does not say its window size ('window' needs 'width_px' and "
+                         f"'height_px'). {fix}")
+    if size != (WIN_W, WIN_H):
+        raise CompatibilityError(f"{p} classifies {size[0]} x {size[1]} px windows; this version uses "
+                                 f"{WIN_W} x {WIN_H}. Retrain with 'weldscope train-seam'.")
+    try:
+        parts = {}
+        for key in ("hog", "lbp"):
+            c = d[key]
+            parts[key] = (c["w"], float(c["b"]), float(c.get("threshold", 0.0)))
+        anchor = tuple(int(v) for v in d.get("anchor_px", ANCHOR_PX))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"Seam model {p} is damaged: the classifier entry {exc} is missing or not a number. "
+                         f"{fix}") from exc
     return SeamModel(
-        hog_w=_dec(d["hog"]["w"], HOG_DIM, "HOG", p), hog_b=float(d["hog"]["b"]),
-        lbp_w=_dec(d["lbp"]["w"], LBP_DIM, "LBP", p), lbp_b=float(d["lbp"]["b"]),
-        hog_threshold=float(d["hog"].get("threshold", 0.0)), lbp_threshold=float(d["lbp"].get("threshold", 0.0)),
-        anchor_px=tuple(d.get("anchor_px", ANCHOR_PX)), report=d.get("training_report", {}),
+        hog_w=_dec(parts["hog"][0], HOG_DIM, "HOG", p), hog_b=parts["hog"][1],
+        lbp_w=_dec(parts["lbp"][0], LBP_DIM, "LBP", p), lbp_b=parts["lbp"][1],
+        hog_threshold=parts["hog"][2], lbp_threshold=parts["lbp"][2],
+        anchor_px=anchor, report=d.get("training_report", {}),
     )

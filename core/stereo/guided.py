@@ -119,6 +119,8 @@ def guided_pairs(
     bx0, by0, bx1, by1 = _grow((int(np.floor(allp[:, 0].min())), int(np.floor(allp[:, 1].min())),
                                 int(np.ceil(allp[:, 0].max())) + 1, int(np.ceil(allp[:, 1].max())) + 1),
                                _track_margin(cfg), w, h)
+    a = 2 ** max(cfg.levels, 0)          # origin on the pyramid's grid: same coarse pixels as the whole image
+    bx0, by0 = bx0 - bx0 % a, by0 - by0 % a
     gl = np.ascontiguousarray(grey_left[by0:by1, bx0:bx1])
     gr = np.ascontiguousarray(grey_right_warped[by0:by1, bx0:bx1])
     if cfg.highpass_sigma_px > 0:

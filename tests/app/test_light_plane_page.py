@@ -165,10 +165,10 @@ def test_preview_before_the_first_capture_and_disabled_save_look(qtbot, page):
     del points_on_board
 
 
-def test_live_source_preview_and_capture(qtbot, page, env):
-    from core.sim.laser_scenes import LightPlaneScene
-
-    sc = LightPlaneScene(n_poses=2, seed=4)
+def test_live_source_preview(qtbot, page, env):
+    """Live source: every frame is shown at once, with the overlay of the latest processed frame
+    (board outline, line points) and a message; a laser-off frame says there is no line."""
+    sc = page._ensure_scene()  # the simulated poses as a live source (its render cache is warm)
     cam = env / "camera.json"
     cam.write_text(json.dumps({"schema_version": 1, "kind": "camera_intrinsics", **sc.camera.to_dict()}))
     page.context.set_calibration("camera", cam)
@@ -178,7 +178,7 @@ def test_live_source_preview_and_capture(qtbot, page, env):
     laser_on = sc.render(1)
     page._on_frame(laser_on)
     assert page.image_view.image_size() == sc.camera.size  # the live frame is shown at once
-    qtbot.waitUntil(lambda: page._preview_result is not None and not page._preview_running(), timeout=30000)
+    qtbot.waitUntil(lambda: page._preview_key == ("live", 1) and not page._preview_running(), timeout=30000)
     page._on_frame(laser_on)
     text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
     assert text and text[0].startswith("Live:") and "ready to capture" in text[0]
@@ -187,9 +187,6 @@ def test_live_source_preview_and_capture(qtbot, page, env):
     # a laser-off frame: the preview says there is no line
     page._last_preview_t = 0.0
     page._on_frame(sc.render(0))
-    print("DBG", page._preview_key, page._preview_running(), page._preview_task, page._last_preview_t, page._task)
-    qtbot.wait(3000)
-    print("DBG2", page._preview_key, page._preview_running(), page._preview_result and page._preview_result["message"][:80])
     qtbot.waitUntil(lambda: page._preview_key == ("live", 0) and not page._preview_running(), timeout=30000)
     text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
     assert "no laser line" in text[0]

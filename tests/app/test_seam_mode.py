@@ -38,12 +38,49 @@ def test_mode_is_registered():
     assert m["seam"].order == 20 and m["seam"].title == "Seam tracking"
 
 
-def test_track_shows_stages_plot_and_link_then_records(qtbot, page):
+class FakeRunner:
+    """Stands in for the main window's source runner (the window's own source)."""
+
+    def __init__(self) -> None:
+        self.spec, self.closed = "sim", 0
+
+    def close_source(self) -> None:
+        self.closed += 1
+        self.spec = ""
+
+    def open(self, spec: str) -> None:
+        self.spec = spec
+
+
+def test_idle_page_plot_axes_and_labels(qtbot, page):
     ctx, w = page
+    w.grab().save("/tmp/seam_idle.png")
+    ax = w.plot.p_dev.getAxis("left")
+    assert ax.labelString().count("mm") == 1 and "mmm" not in ax.labelString()  # no SI prefix on mm
+    assert not ax.autoSIPrefix
+    lo, hi = w.plot.p_dev.viewRange()[1]
+    assert -3.0 <= lo < 0 < hi <= 3.0  # the idle view spans the offset limit, not +/- 400
+    for cb in w.stage_boxes.values():  # no stage label cut off
+        assert cb.isVisible() and cb.width() >= cb.sizeHint().width(), (cb.text(), cb.width(), cb.sizeHint())
+    assert "Tracking source" in [lab.text() for lab in w.findChildren(type(w.figures))]
+
+
+def test_track_shows_stages_plot_and_link_then_records(qtbot, page):
+    from PySide6.QtCore import Qt
+
+    ctx, w = page
+    runner = FakeRunner()
+    ctx._source_runner = runner
+    requested = []
+    ctx.source_changed.connect(requested.append)
     for cb in w.stage_boxes.values():
         cb.setChecked(True)
-    assert w.start_tracking("sim:ktig")
+    assert w.source_box.currentData() == "sim:ktig" and w.port_box.currentText() == "Simulated controller"
+    qtbot.mouseClick(w.track_btn, Qt.MouseButton.LeftButton)  # the technician presses Track
+    assert w.session is not None
     assert w.track_btn.isChecked() and w.track_btn.text() == "Stop"
+    # the window's own source is paused while tracking (and said so), resumed afterwards
+    assert runner.closed == 1 and "paused" in w.status.text()
     qtbot.waitUntil(lambda: w.plot.count >= 12, timeout=30000)
     qtbot.waitUntil(lambda: w._last_shown is not None and w._last_shown[0].stages is not None, timeout=10000)
     res, frame = w._last_shown
@@ -61,6 +98,8 @@ def test_track_shows_stages_plot_and_link_then_records(qtbot, page):
     w.record_btn.setChecked(True)
     qtbot.waitUntil(lambda: w.plot.count >= 20, timeout=30000)
     w.grab().save("/tmp/seam_mode.png")
+    assert w.link_panel.text("state") == "connected"
+    assert ctx.link_state[0] == "ok" and "Link" in ctx.link_state[1]
     w.record_btn.setChecked(False)
     folder = w._recording_folder
     assert folder is not None and (folder / "manifest.json").exists()
@@ -71,12 +110,29 @@ def test_track_shows_stages_plot_and_link_then_records(qtbot, page):
     assert len(seam) >= 1
     w.stop_tracking()
     assert w.session is None and w.link is None and not w.track_btn.isChecked()
+    assert requested == ["sim"] and ctx.link_state[0] == "off"  # the window's source is back
     d = w.plot.data()
     valid = d[~np.isnan(d[:, 1])]
     assert len(valid) >= 5
     # the plotted deviation follows the simulator's truth
     ok = ~np.isnan(valid[:, 3])
     assert np.median(np.abs(valid[ok, 1] - valid[ok, 3])) < 0.05
+
+
+def test_link_panel_shows_a_silent_controller_and_a_blocked_line(qtbot):
+    from widgets.link_panel import LinkPanel
+
+    p = LinkPanel()
+    qtbot.addWidget(p)
+    base = {"port": "/dev/ttyS0", "framing": "binary", "connected": True, "acks": 120, "last_ack_seq": 119}
+    p.set_stats({**base, "controller_silent": True, "last_ack_age_ms": 1500.0, "silences": 1})
+    assert "NOT ANSWERING" in p.text("state") and "1.5 s" in p.text("state")
+    assert LinkPanel.summary({**base, "controller_silent": True})[0] == "warn"
+    p.set_stats({**base, "silences": 1, "unacknowledged": 78})
+    assert p.text("state") == "connected" and "78 frames not acknowledged" in p.text("acks")
+    p.set_stats({**base, "line_blocked": True, "dropped_blocked": 5})
+    assert "LINE BLOCKED" in p.text("state") and p.text("dropped") == "5"
+    assert LinkPanel.summary({**base, "connected": False})[0] == "error"
 
 
 def test_a_bad_port_is_reported_and_tracking_still_runs(qtbot, page, tmp_path):

@@ -52,7 +52,9 @@ def test_frames_through_a_real_pty_arrive_intact_and_in_sequence(pty_pair, frami
         assert wait_for(lambda: ctl.stats().frames == link.stats().sent and link.stats().acks == link.stats().sent, 10), \
             (link.stats().sent, link.stats().acks, ctl.stats().frames, ctl.seqs[:3])
         s, c = link.stats(), ctl.stats()
-        assert s.dropped_queue == 0
+        assert s.dropped_queue == 0 and s.dropped_blocked == 0
+        assert s.disconnects == 0 and s.write_errors == 0  # no spurious port failure (acks would be lost)
+        assert not s.controller_silent and s.silences == 0 and s.unacknowledged == 0
         assert c.crc_errors == 0 and c.bad_frames == 0
         assert c.lost == 0 and c.repeated == 0 and c.gaps == 0
         seqs = np.array(ctl.seqs)
@@ -110,7 +112,9 @@ def test_far_end_lost_is_reported_pipeline_keeps_going_and_link_resumes(pty_pair
         assert any(k == "connected" and i.get("reconnect") for k, i in events)
         c = ctl.stats()
         assert c.crc_errors == 0 and c.lost == 0 and c.repeated == 0  # clean on the new connection
-        assert worst[0] < 0.02, f"submit blocked for {worst[0] * 1e3:.1f} ms"
+        # never held up by the link (a generous bound: a loaded machine deschedules threads for
+        # tens of ms; test_submit_never_blocks_when_nobody_reads checks it structurally)
+        assert worst[0] < 0.5, f"submit blocked for {worst[0] * 1e3:.1f} ms"
     finally:
         stop.set()
         th.join(2)
@@ -151,18 +155,287 @@ def test_heartbeats_when_idle_and_watchdog_holds_when_the_pipeline_stalls(pty_pa
 
 
 def test_submit_never_blocks_when_nobody_reads(pty_pair):
-    a, _b, _ = pty_pair  # nobody opens the far end: the pty buffers fill up
-    link = SerialLink(a, queue_size=64, write_timeout_s=0.02, reconnect_s=0.05)
+    """Structural: the far end is open but never read, so the pty fills up and the link thread
+    waits on a line that takes no data; the pipeline's submits go on regardless, and even with
+    the link's own lock held by someone else (submit shares no lock with the link thread)."""
+    import serial
+
+    a, b, _ = pty_pair
+    far = serial.Serial(b, timeout=0)  # opened, never read: the line blocks (not a lost port)
+    link = SerialLink(a, queue_size=64, write_timeout_s=0.02, reconnect_s=0.05,
+                      safety=SafetyParams(max_age_s=5.0, max_rate_mm_s=1e6))
     try:
         link.start()
         link.set_active(True)
-        worst = 0.0
-        for i in range(20000):
-            t = time.perf_counter()
+        assert wait_for(lambda: link.connected, 5)
+        n, t_end = 0, time.monotonic() + 20
+        while not link.stats().line_blocked and time.monotonic() < t_end:
             link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9))
-            worst = max(worst, time.perf_counter() - t)
-        assert worst < 0.02
+            n += 1
+            if n % 200 == 0:
+                time.sleep(0.001)
         s = link.stats()
-        assert s.sent + s.dropped_queue + s.dropped_disconnected + 64 >= 20000 - 5
+        assert s.line_blocked and s.blocked_episodes == 1, s
+        assert s.connected and s.disconnects == 0  # a full line is reported as blocked, not as a lost port
+        # now the link thread is stuck on the full line: 20000 more submits all return
+        done = threading.Event()
+        worst = [0.0]
+
+        def pipeline(k: int) -> None:
+            for _ in range(k):
+                t = time.perf_counter()
+                link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9))
+                worst[0] = max(worst[0], time.perf_counter() - t)
+            done.set()
+
+        th = threading.Thread(target=pipeline, args=(20000,))
+        th.start()
+        th.join(30)
+        assert done.is_set(), "submit blocked behind the stuck link thread"
+        assert link.stats().line_blocked
+        # ... also while the link's lock is held (e.g. by a slow stats reader): no shared lock
+        done.clear()
+        with link._lock:
+            th = threading.Thread(target=pipeline, args=(1000,))
+            th.start()
+            th.join(10)
+            assert done.is_set(), "submit waits for the link's lock"
+        assert worst[0] < 0.5, f"slowest submit {worst[0] * 1e3:.0f} ms"  # generous: timing bars live in bench
+        s = link.stats()
+        total = n + 21000
+        assert s.dropped_queue > 0 and s.dropped_blocked > 0
+        assert s.sent + s.dropped_queue + s.dropped_blocked + s.dropped_disconnected + link.pending >= total - 2
     finally:
         assert link.stop(3.0)
+        far.close()
+
+
+def test_a_descheduled_link_thread_loses_no_frame_and_no_ack(pty_pair, monkeypatch):
+    """What load does (QA: 256-294 acks missing in the 10,000-frame test): the link thread loses
+    the CPU right after a complete write. pyserial's write then raised "Write timeout" although
+    every byte was out; the link took the port for failed, reopened it and the acknowledgements
+    waiting in it were discarded. Emulated deterministically: every 300th write by the link
+    thread is followed by an 80 ms pause (longer than the 50 ms write timeout)."""
+    a, b, _ = pty_pair
+    real_write = os.write
+    count = [0]
+
+    def write(fd, data):
+        n = real_write(fd, data)
+        if threading.current_thread().name.startswith("offset-link"):
+            count[0] += 1
+            if count[0] % 300 == 0:
+                time.sleep(0.08)
+        return n
+
+    monkeypatch.setattr(os, "write", write)
+    ctl = VirtualController(b, keep_seqs=True).start()
+    link = SerialLink(a, queue_size=1024, safety=SafetyParams(max_rate_mm_s=1e6, max_age_s=5.0, heartbeat_hz=1.0))
+    n = 1500
+    try:
+        assert wait_for(lambda: ctl.stats().connected, 5)
+        link.start()
+        link.set_active(True)
+        assert wait_for(lambda: link.connected, 5)
+        for i in range(n):
+            link.submit(Measurement(time.perf_counter(), True, 0.001 * (i % 100), 0.9, index=i))
+            while link.pending > 512:
+                time.sleep(0.001)
+        assert wait_for(lambda: ctl.stats().valid >= n, 30), ctl.stats()
+        assert wait_for(lambda: link.stats().acks == link.stats().sent == ctl.stats().frames, 10), \
+            (link.stats().sent, link.stats().acks, ctl.stats().frames)
+        s, c = link.stats(), ctl.stats()
+        assert count[0] >= n and s.disconnects == 0 and s.write_errors == 0, (s.last_error, s.disconnects)
+        assert c.lost == 0 and c.repeated == 0 and np.all(np.diff(ctl.seqs) == 1)
+        assert s.unacknowledged == 0 and s.silences == 0
+    finally:
+        link.stop()
+        ctl.stop()
+
+
+def test_controller_silent_is_reported_counted_and_its_return_too(pty_pair):
+    """QA: a far-end reader that died went unnoticed (69 frames vanished, nothing reported).
+    The controller stops acknowledging (its program ended; the cable, socat, stays): the link
+    raises 'controller not answering' within the ack timeout, keeps sending, and reports the
+    return with the number of frames never acknowledged - checked against what the two
+    controller instances actually received."""
+    a, b, _ = pty_pair
+    events: list[tuple[str, dict]] = []
+    link = SerialLink(a, ack_timeout_s=0.3,
+                      on_event=lambda k, i: events.append((k, i)) if k not in ("sent", "ack") else None)
+    ctl1 = VirtualController(b, keep_seqs=True).start()
+    ctl2 = None
+    stop = threading.Event()
+
+    def pipeline() -> None:  # 100 frames/s
+        while not stop.is_set():
+            link.submit(Measurement(time.perf_counter(), True, 0.05, 0.9))
+            time.sleep(0.01)
+
+    th = threading.Thread(target=pipeline)
+    try:
+        assert wait_for(lambda: ctl1.stats().connected, 5)
+        link.start()
+        link.set_active(True)
+        th.start()
+        assert wait_for(lambda: link.stats().acks > 30, 10)
+        assert not link.stats().controller_silent
+        ctl1.stop()                                   # the controller dies
+        t_dead = time.monotonic()
+        assert wait_for(lambda: link.stats().controller_silent, 5), "the silent controller was not reported"
+        assert time.monotonic() - t_dead < 2.0
+        s = link.stats()
+        assert s.silences == 1 and s.connected and s.disconnects == 0  # alarm, not a lost port
+        assert "not answering" in s.last_error
+        kinds = [k for k, _ in events]
+        assert "controller_silent" in kinds and "disconnected" not in kinds
+        info = dict(events)["controller_silent"]
+        assert info["silent_ms"] >= 300 and info["last_ack_seq"] == s.last_ack_seq
+        last_acked = s.last_ack_seq
+        time.sleep(0.5)
+        sent_meanwhile = link.stats().sent - s.sent
+        assert sent_meanwhile >= 20  # the link keeps sending; the pipeline is not held up
+        ctl2 = VirtualController(b, keep_seqs=True).start()  # the controller comes back
+        assert wait_for(lambda: not link.stats().controller_silent, 5), "the return was not reported"
+        ans = dict(events)["controller_answering"]
+        assert wait_for(lambda: len(ctl2.seqs) > 0, 2)
+        # every frame after the last acknowledged one and before the first the new controller
+        # acknowledged went unacknowledged: that is the count reported
+        assert ans["unacknowledged"] == ((ans["seq"] - last_acked) & 0xFFFF) - 1
+        assert ans["unacknowledged"] >= sent_meanwhile
+        assert ans["seq"] == ctl2.seqs[0]  # the new controller's first frame
+        lost = set(range(last_acked + 1, ctl2.seqs[0])) - set(ctl1.seqs)  # reached neither controller
+        assert len(lost) <= ans["unacknowledged"] and len(lost) >= sent_meanwhile
+        assert link.stats().unacknowledged == ans["unacknowledged"]
+        assert link.stats().silences == 1
+    finally:
+        stop.set()
+        if th.is_alive():
+            th.join(2)
+        link.stop()
+        ctl1.stop()
+        if ctl2 is not None:
+            ctl2.stop()
+
+
+def test_require_acks_alarms_on_a_controller_that_never_answers(pty_pair):
+    a, b, _ = pty_pair
+    ctl = VirtualController(b, ack=False).start()  # reads, checks, never acknowledges
+    quiet = SerialLink(a, ack_timeout_s=0.2)
+    try:
+        assert wait_for(lambda: ctl.stats().connected, 5)
+        quiet.start()
+        quiet.set_active(True)
+        for _ in range(30):
+            quiet.submit(Measurement(time.perf_counter(), True, 0.05, 0.9))
+            time.sleep(0.01)
+        time.sleep(0.4)
+        s = quiet.stats()
+        assert s.sent >= 30 and s.acks == 0
+        assert not s.controller_silent  # acks never flowed: no alarm unless they are required
+    finally:
+        quiet.stop()
+    strict = SerialLink(a, ack_timeout_s=0.2, require_acks=True)
+    try:
+        strict.start()
+        strict.set_active(True)
+        for _ in range(30):
+            strict.submit(Measurement(time.perf_counter(), True, 0.05, 0.9))
+            time.sleep(0.01)
+        assert wait_for(lambda: strict.stats().controller_silent, 3)
+        assert strict.stats().silences == 1
+    finally:
+        strict.stop()
+        ctl.stop()
+
+
+def test_age_is_checked_when_the_line_takes_the_frame(pty_pair):
+    """A measurement taken off the queue while the line is full waits for room; when room comes
+    0.3 s later it is too old (max age 0.1 s) and must go out as a stale hold, never as a value."""
+    import serial
+
+    a, b, _ = pty_pair
+    far = serial.Serial(b, timeout=0)  # open, not read yet: the line fills and blocks
+    sent: list[dict] = []
+    link = SerialLink(a, write_timeout_s=1.0, queue_size=4096,
+                      safety=SafetyParams(max_age_s=0.1, max_rate_mm_s=1e6, watchdog_s=5.0),
+                      on_event=lambda k, i: sent.append(i) if k == "sent" else None)
+    stop = threading.Event()
+    try:
+        link.start()
+        link.set_active(True)
+        assert wait_for(lambda: link.connected, 5)
+        t_end = time.monotonic() + 20
+        while not link.stats().line_blocked and time.monotonic() < t_end:
+            link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9))
+            if link.pending > 100:
+                time.sleep(0.001)
+        assert link.stats().line_blocked
+        for _ in range(5):  # fresh measurements, taken while the line is full
+            link.submit(Measurement(time.perf_counter(), True, 0.2, 0.9, index=777))
+        n_before = len(sent)
+        time.sleep(0.3)
+
+        def drain() -> None:
+            while not stop.is_set():
+                far.read(65536)
+                time.sleep(0.002)
+
+        threading.Thread(target=drain, daemon=True).start()
+        assert wait_for(lambda: any(f["index"] == 777 for f in sent[n_before:]), 5)
+        late = [f for f in sent[n_before:] if f["type"] == 1]
+        assert late and late[0]["kind"] == "stale" and late[0]["flags"] == FLAG_HOLD | FLAG_WATCHDOG
+        assert all(f["dy_um"] == 0 for f in late if f["index"] == 777)
+        # no value ever left older than the limit when its write began (the write of 24 bytes
+        # into a line with room is immediate; 50 ms allows for the thread being descheduled)
+        assert all(f["latency_ms"] <= 100 + 50 for f in sent if f["type"] == 1 and f["flags"] & FLAG_VALID)
+        s = link.stats()
+        assert s.disconnects == 0 and not s.line_blocked
+    finally:
+        stop.set()
+        link.stop()
+        far.close()
+
+
+def test_t_us_never_decreases_over_offset_frames(pty_pair):
+    """QA: a watchdog hold stamped with its send time was followed by an offset captured
+    earlier (86 times in a run). A watchdog hold repeats the newest capture time sent; a
+    measurement captured before a frame already sent goes out as a stale hold."""
+    a, b, _ = pty_pair
+    ctl = VirtualController(b, dump=True).start()
+    link = SerialLink(a, safety=SafetyParams(watchdog_s=0.05, heartbeat_hz=50.0, max_age_s=0.5, max_rate_mm_s=1e6))
+    try:
+        assert wait_for(lambda: ctl.stats().connected, 5)
+        link.start()
+        link.set_active(True)
+        time.sleep(0.15)  # watchdog holds before the first measurement
+        for k in range(3):
+            link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9, index=k))
+            time.sleep(0.01)
+        # a frame captured now, processed slowly: the pipeline is silent for 0.2 s (watchdog
+        # holds go out meanwhile), then its measurement arrives, younger than max_age
+        t_slow = time.perf_counter()
+        time.sleep(0.2)
+        link.submit(Measurement(t_slow, True, 0.1, 0.9, index=10))
+        time.sleep(0.02)
+        link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9, index=11))
+        time.sleep(0.02)
+        link.submit(Measurement(t_slow - 0.01, True, 0.1, 0.9, index=12))  # out of order
+        time.sleep(0.1)
+        link.stop()
+        assert wait_for(lambda: ctl.stats().frames >= link.stats().sent, 5)
+    finally:
+        link.stop()
+        ctl.stop()
+    from core.link.protocol import StreamDecoder
+
+    frames = StreamDecoder("binary").feed(b"".join(d for _, d in ctl.chunks))
+    offs = [f for f in frames if f.type == 1]
+    t = np.array([f.t_us for f in offs])
+    assert len(offs) >= 10 and np.all(np.diff(t) >= 0), t
+    wd = [f for f in offs if f.flags & FLAG_WATCHDOG]
+    assert len(wd) >= 4
+    assert any(f.t_us == 0 for f in wd)  # before the first measurement: nothing newer than the start
+    valid = [f for f in offs if f.flags & FLAG_VALID]
+    assert len(valid) >= 5  # the slow measurement (index 10) is valid: young enough, in order
+    assert offs[-1].flags == FLAG_HOLD | FLAG_WATCHDOG and offs[-1].dy_um == 0  # index 12: stale hold

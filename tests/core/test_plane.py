@@ -11,9 +11,10 @@ import pytest
 from app.cli import main
 from core.camera import CameraModel, make_T, rot_x, rot_y
 from core.errors import CalibrationError, CompatibilityError
-from core.laser.plane import (LightPlane, PoseObservation, check_pose_set, fit_light_plane, observe_pose,
-                              observe_view, pattern_region_mm)
+from core.laser.plane import (LightPlane, PoseObservation, calibration_stripe_params, check_pose_set, fit_light_plane,
+                              observe_pose, observe_view, pattern_region_mm)
 from core.laser.plane_file import light_plane_dict, load_light_plane, save_light_plane
+from core.laser.stripe import extract_stripe
 from core.sim.laser_scenes import LightPlaneScene
 
 N_POSES = 4
@@ -24,6 +25,27 @@ def scene_views():
     sc = LightPlaneScene(n_poses=N_POSES, seed=3)
     views = [sc.render_pair(k) for k in range(N_POSES)]
     return sc, views
+
+
+@pytest.fixture(scope="module")
+def qa_pose0():
+    """Pose 0 of the light-plane scene with seed 0 (QA issue 4: its laser-off image used to give
+    100 'line' points on the chessboard's X-corners and passed as a view)."""
+    sc = LightPlaneScene(n_poses=1, seed=0)
+    return sc, sc.render_pair(0)
+
+
+def _true_line_px(camera, truth, n, d, samples=20001):
+    """The exact laser line of a pose (light plane x board plane), projected: (M, 2) px."""
+    T = np.array(truth["T_cam_board"])
+    m = T[:3, 2]
+    dm = float(m @ T[:3, 3])
+    dirn = np.cross(n, m)
+    dirn /= np.linalg.norm(dirn)
+    p0 = np.linalg.lstsq(np.vstack([n, m]), np.array([d, dm]), rcond=None)[0]
+    p0 = p0 + float((T[:3, 3] - p0) @ dirn) * dirn  # the line's point nearest the board origin
+    line = p0 + np.linspace(-40, 40, samples)[:, None] * dirn
+    return camera.project(line[line[:, 2] > 1.0])
 
 
 def _angle_deg(a, b):
@@ -158,7 +180,19 @@ def test_cli_pairs_and_bad_input(scene_views, tmp_path, capsys):
     assert main(["calibrate", "light-plane", "--camera", str(cam_json), "--images", str(dark), "--target", str(tgt),
                  "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "no laser line" in err and "nothing was written" in err
+    assert "no laser line in pose0" in err and "nothing was written" in err
+    assert "pose0: pose0" not in err  # the view's name once per message
+    assert out.read_bytes() == before
+
+    # laser-off images without their laser-on partners: the message says so
+    unpaired = tmp_path / "unpaired"
+    unpaired.mkdir()
+    for k, (off, _on, _t) in enumerate(views[:2]):
+        cv2.imwrite(str(unpaired / f"pose{k}_board.png"), off)
+    assert main(["calibrate", "light-plane", "--camera", str(cam_json), "--images", str(unpaired), "--target", str(tgt),
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "pose0_board.png: no pose0_laser image" in err and "pose1_board.png" in err and "nothing was written" in err
     assert out.read_bytes() == before
 
     # a camera calibration of another resolution
@@ -206,3 +240,80 @@ def test_cli_on_real_photos(real_data, tmp_path, capsys):
     assert r["rms_mm"] < 0.4 and r["max_mm"] < 1.0 and r["n_inliers"] > 0.8 * r["n_points"]
     # the laser sits ~40 mm beside the camera: a grazing triangulation angle is reported
     assert res["conditioning"]["triangulation_deg"] < 10 and any("grazing" in w for w in res["warnings"])
+
+
+def test_stripe_on_single_board_images_has_few_false_points(scene_views, qa_pose0):
+    """Board and line in one image: the detector's unflagged points lie on the exact line (the
+    chessboard's X-corners and the line's entries into dark squares used to give ~10 % points
+    more than 1 px off); the automatic orientation follows the line's angle."""
+    from scipy.spatial import cKDTree
+
+    sc, views = scene_views
+    cases = [(sc, on, t) for _off, on, t in views] + [(qa_pose0[0], qa_pose0[1][1], qa_pose0[1][2])]
+    n_ok = n_false = 0
+    for scene, on, truth in cases:
+        n, d = scene.light_plane
+        line = _true_line_px(scene.camera, truth, n, d)
+        p = extract_stripe(on, calibration_stripe_params())
+        dist, _ = cKDTree(line).query(p.uv)
+        ok = p.flags == 0
+        n_ok += int(ok.sum())
+        n_false += int((ok & (dist > 1.0)).sum())
+        assert int((ok & (dist <= 1.0)).sum()) >= 100
+        inside = (line[:, 0] >= 0) & (line[:, 0] < 1280) & (line[:, 1] >= 0) & (line[:, 1] < 1024)
+        du, dv = np.ptp(line[inside], axis=0)
+        assert p.orientation == ("horizontal" if du >= dv else "vertical")
+    assert n_false <= 0.01 * n_ok, (n_false, n_ok)
+
+
+def test_board_only_image_is_not_a_laser_line(qa_pose0):
+    sc, (off, _on, _t) = qa_pose0
+    assert len(extract_stripe(off, calibration_stripe_params())) == 0
+    with pytest.raises(CalibrationError, match="no laser line in p0"):
+        observe_view(sc.camera, sc.spec, off, None, name="p0")
+
+
+def test_points_that_are_not_one_straight_line_are_refused(scene_views):
+    sc, views = scene_views
+    off, _on, _t = views[0]
+    from core.calib.detect import detect_target
+
+    det = detect_target(off, sc.spec)
+    rng = np.random.default_rng(3)
+    # bright specks spread over the board (texture, reflections): inside the board, not a line
+    lo, hi = det.image_points.min(axis=0), det.image_points.max(axis=0)
+    specks = lo + rng.random((200, 2)) * (hi - lo)
+    with pytest.raises(CalibrationError, match="no laser line in p0.*straight line"):
+        observe_pose(sc.camera, "p0", det.image_points, det.object_points, pattern_region_mm(sc.spec), specks)
+
+
+def test_pose_whose_line_is_off_the_plane_is_left_out():
+    pl = _plane()
+    rng = np.random.default_rng(4)
+    Ts = [make_T(rot_x(0.4) @ rot_y(a), [0, 0, 145.0 + 5 * k]) for k, a in enumerate((-0.3, 0.0, 0.35, 0.6))]
+    obs = _synthetic_obs(pl, Ts, rng=rng)
+    bad = _synthetic_obs(LightPlane(pl.normal, pl.distance_mm + 1.5), [make_T(rot_x(0.2) @ rot_y(0.2), [0, 0, 150.0])],
+                         rng=rng)[0]
+    bad.name = "moved"
+    fit = fit_light_plane(obs + [bad])
+    assert set(fit.rejected) == {"moved"} and "only 0 of 200" in fit.rejected["moved"]
+    assert len(fit.per_pose) == 4 and any("moved" in w for w in fit.warnings)
+    assert _angle_deg(fit.plane.normal, pl.normal) < 0.02 and abs(fit.plane.distance_mm - pl.distance_mm) < 0.01
+    doc = light_plane_dict(fit, CameraModel.paper_default(), obs + [bad])
+    assert [p["name"] for p in doc["poses"]] == ["s0", "s1", "s2", "s3"] and "moved" in doc["rejected_poses"]
+
+
+def test_wrong_board_size_hint_names_the_whole_board(qa_pose0):
+    """--cols 7 --rows 5 on the 9 x 6 board: the hint names 9 x 6 (it used to name a 6 x 4 sub-board)."""
+    import dataclasses
+
+    import cv2 as _cv2
+
+    from core.calib.detect import diagnose_chessboard
+
+    sc, (off, _on, _t) = qa_pose0
+    grey = off if off.ndim == 2 else _cv2.cvtColor(off, _cv2.COLOR_BGR2GRAY)
+    msg = diagnose_chessboard(grey, dataclasses.replace(sc.spec, cols=7, rows=5))
+    assert "9 x 6 inner corners" in msg and "--cols 9 --rows 6" in msg
+    msg = diagnose_chessboard(grey, dataclasses.replace(sc.spec, cols=5, rows=8))  # rows > cols: same orientation
+    assert "--cols 6 --rows 9" in msg

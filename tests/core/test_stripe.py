@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from core.laser.stripe import (FLAG_DOUBLED, FLAG_SATURATED, FLAG_WEAK, StripeParams, centroid_columns,
+from core.laser.stripe import (FLAG_DOUBLED, FLAG_EDGE, FLAG_SATURATED, FLAG_WEAK, StripeParams, centroid_columns,
                                extract_stripe, intensity_image, per_column, steger_full_image)
 from core.sim.laser_scenes import synthetic_stripe
 
@@ -135,6 +135,72 @@ def test_16_bit_and_width_estimate():
                           centre=lambda u: 150.3 + 0 * u)
     img12 = (st.image.astype(np.uint16) * 16)  # 12-bit data in uint16
     p = extract_stripe(img12)
-    assert _score(p, st)[0] < 0.03
+    rms, cov, false = _score(p, st)
+    # thresholds scale with the detected bit depth (12 bit), not the uint16 range: full coverage
+    assert rms < 0.03 and cov >= 0.99 and false == 0, (rms, cov)
     assert abs(np.median(p.width_px) - 2.5) < 0.25
     assert cv2.imencode(".png", img12)[0]  # still a normal image type
+
+
+def _chessboard(angle_deg, square_px=40, size=(800, 600), dark=20.0, light=160.0, blur_px=1.0, seed=0):
+    """A rotated chessboard (4x supersampled, blurred, noisy): X-corners and edges, no laser."""
+    W, H = size
+    yy, xx = np.mgrid[0: H * 4, 0: W * 4] / 4.0
+    a = np.radians(angle_deg)
+    x = (xx - W / 2) * np.cos(a) + (yy - H / 2) * np.sin(a)
+    y = -(xx - W / 2) * np.sin(a) + (yy - H / 2) * np.cos(a)
+    b = np.where(((np.floor(x / square_px) + np.floor(y / square_px)) % 2) == 0, dark, light).astype(np.float32)
+    b = cv2.GaussianBlur(cv2.resize(b, (W, H), interpolation=cv2.INTER_AREA), (0, 0), blur_px)
+    return np.clip(b + np.random.default_rng(seed).normal(0, 2.0, b.shape), 0, 255)
+
+
+@pytest.mark.parametrize("angle", [20, 30])
+def test_laser_off_chessboard_gives_no_line(angle):
+    # X-corners of a chessboard are short ridge fragments, not a line: nothing is reported
+    img = _chessboard(angle).astype(np.uint8)
+    for orient in ("horizontal", "auto"):
+        p = extract_stripe(img, StripeParams(orientation=orient))
+        assert len(p) == 0, (orient, len(p))
+
+
+def test_short_fragments_are_dropped():
+    rng = np.random.default_rng(12)
+    st = synthetic_stripe(width=640, height=240, rng=rng, sigma_px=2.0, read_noise_dn=2.0, speckle=0.05,
+                          amplitude_dn=150.0, gaps=((100, 300), (308, 500)))  # an 8-column piece at 300..307
+    p = extract_stripe(st.image)
+    u = np.rint(p.u).astype(int)
+    assert not np.any((u >= 300) & (u < 308))
+    rms, cov, false = _score(p, st)
+    assert false == 0 and np.mean(np.isin(np.r_[0:100, 500:640], u)) > 0.99
+    u0 = np.rint(extract_stripe(st.image, StripeParams(min_run_px=0)).u)  # without the run filter: kept
+    assert np.count_nonzero((u0 >= 300) & (u0 < 308)) >= 3
+
+
+@pytest.mark.parametrize("angle, expected", [(42.0, "horizontal"), (49.0, "vertical")])
+def test_auto_orientation_follows_the_line_angle(angle, expected):
+    # a line closer to the rows than to the columns is read per column, whatever the image's
+    # aspect ratio (640x512: column/row fractions would tip at 38.7 deg)
+    rng = np.random.default_rng(13)
+    k = np.tan(np.radians(angle))
+    st = synthetic_stripe(width=640, height=512, rng=rng, sigma_px=1.8, read_noise_dn=2.0, speckle=0.05,
+                          amplitude_dn=150.0, centre=lambda u: 256.0 + k * (u - 320.0))
+    p = extract_stripe(st.image, StripeParams(orientation="auto"))
+    assert p.orientation == expected
+    # the points lie on the true line
+    d = np.abs(p.v - (256.0 + k * (p.u - 320.0))) / np.hypot(1.0, k)
+    assert len(p) > 300 and np.sqrt(np.mean(d**2)) < 0.05
+
+
+def test_line_on_an_intensity_step_is_flagged_edge():
+    # a line along a black/white boundary (a printed edge, a shadow): its intensity centre is
+    # pulled towards the bright side, so the points are flagged, not silently kept
+    rng = np.random.default_rng(14)
+    st = synthetic_stripe(width=640, height=240, rng=rng, sigma_px=2.0, read_noise_dn=2.0, speckle=0.05,
+                          amplitude_dn=100.0, background_dn=10.0, centre=lambda u: 120.3 + 0 * u)
+    img = st.image.astype(float)
+    img[:, 320:][122:, :] += 60.0  # right half: bright below the line (step 2 px under the centre)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    p = extract_stripe(img)
+    col = np.rint(p.u).astype(int)
+    edge = (p.flags & FLAG_EDGE) > 0
+    assert edge[col >= 340].mean() > 0.95 and edge[col < 300].mean() < 0.01

@@ -382,6 +382,11 @@ class LightPlanePage(QWidget):
 
     def _preview_done(self, key, result: dict) -> None:
         self._preview_task = None
+        if key[0] != ("sim" if self.is_sim else "live"):
+            # started before the source changed: not what the page shows now
+            self._capture_after_preview = False
+            self._request_preview()
+            return
         self._preview_key = key
         self._preview_result = result
         if self._capture_after_preview:

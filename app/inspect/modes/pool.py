@@ -6,13 +6,15 @@ What the technician sees (issue 9):
   pool edge found by the pre-processing in yellow;
 - the reconstructed surface in a 3-D view coloured by depth below the plate (measured part
   opaque, the symmetric completion translucent), the triangulated points, and the pool centre
-  (the lowest point) as a red ball;
-- depth, width and length (and the matching figures and stage times) in the figures panel, and
-  their history over the weld in two plots.
+  (the lowest point) as a red ball raised above the surface on a stem down to the centre, with
+  a label (x, y, depth); the view is fitted to the surface for the view's aspect;
+- depth, width and length (and the matching figures and stage times) in the figures panel (the
+  whole right column, no scrolling), and their history over the weld in two plots under the pair.
 
 Frames come from the active source (``context.frame_arrived``; only stereo frames are used).
-"Run simulated pool" switches the source to the simulator's pool scene; "Open pair..." loads two
-image files. Each pair is reconstructed in a worker (``app.workers.run_task``), one at a time;
+When the active source delivers single images (e.g. the default simulated cell), a banner says
+so and offers a one-click switch to the simulated pool. "Run simulated pool" switches the source
+to the simulator's pool scene; "Open pair..." loads two image files. Each pair is reconstructed in a worker (``app.workers.run_task``), one at a time;
 while one runs, only the newest arriving pair is kept (older ones are dropped).
 
 Calibration: the current "preset_stereo" calibration (Calibrate > Stereo). When none is set and
@@ -29,8 +31,8 @@ from typing import Any
 import numpy as np
 import pyvista as pv
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QCheckBox, QFileDialog, QFrame, QHBoxLayout, QLabel, QPushButton, QSplitter,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QFileDialog, QFrame, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
+                               QSplitter, QVBoxLayout, QWidget)
 
 from app.registry import InspectMode
 from widgets.figures_panel import FiguresPanel
@@ -44,6 +46,15 @@ EDGE_COLOUR = "#ffd23f"
 HISTORY = 4000
 #: vertical exaggeration of the 3-D view (a 1.5 mm deep pool over 15 mm looks flat at 1:1)
 Z_EXAGGERATION = 3.0
+#: pool-centre marker: radius and height above the highest shown surface point (shown mm)
+CENTRE_RADIUS = 0.45
+CENTRE_LIFT = 1.6
+#: where the fitted surface goes in the 3-D view (normalised -1..1 across, -1..1 up): the bottom
+#: is left to the colour bar, the top to the caption
+FIT_BOX = ((-0.92, 0.92), (-0.66, 0.86))
+PLACEHOLDER = "Waiting for a stereo pair \u2026  (Run simulated pool, or Open pair)"
+MONO_TEXT = ("The active source ({src}) gives single images; the weld pool is reconstructed from a "
+             "synchronised stereo pair.")
 
 
 class _Engine:
@@ -114,30 +125,38 @@ class PoolMode(QWidget):
         root.addWidget(self._build_bar())
         body = QSplitter(Qt.Orientation.Horizontal)
         body.setChildrenCollapsible(False)
-        self.image_view = ImageView(placeholder="Waiting for a stereo pair \u2026  (Run simulated pool, or Open pair)")
+        # left column: the source banner, the pair and, under it, the history plots
+        left_col = QWidget()
+        ll = QVBoxLayout(left_col)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.setSpacing(4)
+        ll.addWidget(self._build_banner())
+        self.image_view = ImageView(placeholder=PLACEHOLDER)
         self.image_view.setObjectName("poolImage")
+        ll.addWidget(self.image_view, 3)
+        hist = QWidget()
+        hl = QHBoxLayout(hist)
+        hl.setContentsMargins(0, 0, 0, 0)
+        self._build_history(hl)
+        ll.addWidget(hist, 2)
         self.scene = Scene3D()
         self.scene.setObjectName("poolScene")
         self.scene.setMinimumWidth(320)
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
         self.figures = FiguresPanel(title="Weld pool")
-        self.figures.setMinimumWidth(280)
-        rl.addWidget(self.figures, 3)
-        self._build_history(rl)
-        body.addWidget(self.image_view)
+        self.figures.setMinimumWidth(250)
+        body.addWidget(left_col)
         body.addWidget(self.scene)
-        body.addWidget(right)
+        body.addWidget(self.figures)
         body.setStretchFactor(0, 5)
         body.setStretchFactor(1, 4)
         body.setStretchFactor(2, 0)
-        body.setSizes([620, 520, 320])
+        body.setSizes([640, 560, 270])
         root.addWidget(body, 1)
         self._init_figures()
         self.scene.plotter.add_text(f"pool surface, world frame (mm), height x{Z_EXAGGERATION:g}",
                                     position="upper_left", font_size=9, color="#c9d2da", name="caption")
         context.frame_arrived.connect(self.on_frame)
+        context.source_changed.connect(self._on_source_changed)
 
     # ---------------------------------------------------------------- layout
     def _build_bar(self) -> QWidget:
@@ -164,22 +183,43 @@ class PoolMode(QWidget):
         lay.addWidget(self.status, 1)
         return bar
 
-    def _build_history(self, layout: QVBoxLayout) -> None:
+    def _build_banner(self) -> QWidget:
+        """Shown while the active source gives single images: says so, with a one-click switch."""
+        self.banner = QFrame()
+        self.banner.setObjectName("poolSourceBanner")
+        self.banner.setStyleSheet("#poolSourceBanner { background: #3a3320; border: 1px solid #a8892c; border-radius: 4px; }")
+        lay = QHBoxLayout(self.banner)
+        lay.setContentsMargins(10, 6, 10, 6)
+        self.banner_text = QLabel("")
+        self.banner_text.setWordWrap(True)
+        self.banner_text.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
+        self.banner_button = QPushButton("Switch to the simulated weld pool")
+        self.banner_button.setToolTip("Set the source to the simulator's GMAW pool seen by the stereo rig (sim:pool)")
+        self.banner_button.clicked.connect(self.run_simulation)
+        lay.addWidget(self.banner_text, 1)
+        lay.addWidget(self.banner_button)
+        self.banner.hide()
+        return self.banner
+
+    def _build_history(self, layout) -> None:
         import pyqtgraph as pg
 
         self.size_plot = pg.PlotWidget(background="#1b2026")
         self.size_plot.setLabel("left", "mm")
-        self.size_plot.setTitle("width / length over the weld", color="#c9d2da", size="9pt")
-        self.size_plot.addLegend(offset=(5, 5))
+        # the title names the curves in their colours (a legend would sit on the curves)
+        self.size_plot.setTitle('<span style="color:#35d0ff">width</span> / <span style="color:#ffd23f">length</span>'
+                                ' over the weld', color="#c9d2da", size="9pt")
         self.width_curve = self.size_plot.plot([], [], pen=pg.mkPen("#35d0ff", width=2), name="width")
         self.length_curve = self.size_plot.plot([], [], pen=pg.mkPen("#ffd23f", width=2), name="length")
         self.depth_plot = pg.PlotWidget(background="#1b2026")
         self.depth_plot.setLabel("left", "mm")
-        self.depth_plot.setLabel("bottom", "t (s)")
         self.depth_plot.setTitle("depth over the weld", color="#c9d2da", size="9pt")
         self.depth_curve = self.depth_plot.plot([], [], pen=pg.mkPen("#ff7f50", width=2), symbol="o", symbolSize=4)
         for p in (self.size_plot, self.depth_plot):
-            p.setMinimumHeight(130)
+            # time with its unit: pyqtgraph scales it with an SI prefix ("t (ms)") instead of
+            # appending a bare multiplier to a label that already has a unit ("t (s) (x0.001)")
+            p.setLabel("bottom", "t", units="s")
+            p.setMinimumHeight(150)
             layout.addWidget(p, 1)
 
     def _init_figures(self) -> None:
@@ -197,7 +237,23 @@ class PoolMode(QWidget):
     # ---------------------------------------------------------------- input
     def run_simulation(self) -> None:
         self.context.request_source("sim:pool")
+        self.banner.hide()
         self.status.setText("Simulated pool: rendering the first pair \u2026")
+
+    def _on_source_changed(self, spec: str) -> None:
+        self._mono = False
+        self.banner.hide()
+        self.image_view.placeholder = PLACEHOLDER
+        self.image_view.update()
+
+    def _show_mono_banner(self) -> None:
+        src = getattr(self.context, "source_spec", "") or "?"
+        names = {"sim": "the simulated cell", "sim:cell": "the simulated cell"}
+        self.banner_text.setText(MONO_TEXT.format(src=names.get(src, src)))
+        self.banner.show()
+        if self.result is None:
+            self.image_view.placeholder = "No stereo pair: the active source gives single images."
+            self.image_view.update()
 
     def open_pair(self) -> None:
         left, _ = QFileDialog.getOpenFileName(self, "Left image", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
@@ -222,7 +278,13 @@ class PoolMode(QWidget):
     def on_frame(self, frame: Any) -> None:
         """Slot of ``context.frame_arrived``: stereo frames are reconstructed (newest wins)."""
         if getattr(frame, "right", None) is None:
+            if not getattr(self, "_mono", False):
+                self._mono = True
+                self._show_mono_banner()
             return
+        if getattr(self, "_mono", False) or self.banner.isVisible():
+            self._mono = False
+            self.banner.hide()
         self._submit(frame.image, frame.right, dict(frame.meta or {}), float(frame.t_s), ("left image", "right image"))
 
     def _submit(self, left: np.ndarray, right: np.ndarray, meta: dict, t_s: float, names: tuple[str, str]) -> None:
@@ -274,7 +336,7 @@ class PoolMode(QWidget):
         self.status.setText(msg)
         self.context.status_message.emit(msg)
         # no stale surface: clear the 3-D view and the pool figures
-        for name in ("surface", "completed", "points", "centre"):
+        for name in ("surface", "completed", "points", "centre", "centre_stem", "centre_label"):
             self.scene.remove(name)
         for name in ("Depth", "Width", "Length", "Centre x", "Centre y"):
             self.figures.set_figure(name, None, "mm", "Pool")
@@ -297,8 +359,8 @@ class PoolMode(QWidget):
         f.set_figure("Width", res.width_mm, "mm", "Pool", precision=2)
         f.set_figure("Length", res.length_mm, "mm", "Pool", precision=2)
         c = res.surface.centre_mm
-        f.set_figure("Centre x", float(c[0]), "mm", "Pool", precision=2)
-        f.set_figure("Centre y", float(c[1]), "mm", "Pool", precision=2)
+        f.set_figure("Centre x", _r2(c[0]), "mm", "Pool", precision=2)
+        f.set_figure("Centre y", _r2(c[1]), "mm", "Pool", precision=2)
         f.set_figure("Matches", res.matches, "", "Matching")
         f.set_figure("Inliers", res.inliers, "", "Matching")
         f.set_figure("Inlier rate", 100 * res.inlier_rate, "%", "Matching", precision=1)
@@ -362,7 +424,8 @@ class PoolMode(QWidget):
                 mesh.point_data["depth (mm)"] = depth
                 self.scene.set_mesh(name, mesh, scalars="depth (mm)", cmap="turbo", clim=clim, opacity=opacity,
                                     smooth_shading=True, show_scalar_bar=(name == "surface"),
-                                    scalar_bar_args={"title": "depth below plate (mm)", "color": "#c9d2da"})
+                                    scalar_bar_args={"title": "depth below plate (mm)", "color": "#c9d2da",
+                                                     "fmt": "%.2f", "n_labels": 5})
         else:
             self.scene.remove("surface")
             self.scene.remove("completed")
@@ -370,9 +433,8 @@ class PoolMode(QWidget):
             self.scene.set_points("points", res.xyz_mm * k + [0, 0, 0.02], color="#f0f0f0", point_size=2)
         else:
             self.scene.remove("points")
-        c = S.centre_mm * k
-        self.scene.set_mesh("centre", pv.Sphere(radius=0.3, center=tuple(c)), color="#ff2d2d")
-        if not self._view_set:
+        self._show_centre(S, shown, k)
+        if not self._view_set and len(shown):
             lo = np.nanmin(shown, axis=0)
             hi = np.nanmax(shown, axis=0)
             mid = (lo + hi) / 2
@@ -380,8 +442,69 @@ class PoolMode(QWidget):
             # from the cameras' side (+y, up), slightly along the weld
             self.scene.set_view((mid[0] + 0.35 * span, mid[1] + 0.95 * span, mid[2] + 0.75 * span), tuple(mid), (0, 0, 1))
             self.scene.reset_camera()          # fit everything, keeping that direction
-            self.scene.plotter.camera.zoom(1.6)
+            ball = np.array([S.centre_mm[0], S.centre_mm[1], hi[2] + CENTRE_LIFT + 2 * CENTRE_RADIUS])
+            self.fit_camera(np.vstack([shown, ball[None]]))
             self._view_set = True
+
+    def _show_centre(self, S: Any, shown: np.ndarray, k: np.ndarray) -> None:
+        """The pool centre: a red ball above the surface (it would be hidden in the bowl), a stem
+        down to the centre on the surface, and a label with its position and the depth."""
+        c = S.centre_mm * k
+        top_z = (float(np.nanmax(shown[:, 2])) if len(shown) else float(c[2])) + CENTRE_LIFT
+        ball = np.array([c[0], c[1], top_z])
+        self.scene.set_mesh("centre", pv.Sphere(radius=CENTRE_RADIUS, center=tuple(ball)), color="#ff2d2d",
+                            smooth_shading=True)
+        self.scene.set_mesh("centre_stem", pv.Line(tuple(c), tuple(ball - [0, 0, CENTRE_RADIUS])), color="#ff2d2d",
+                            line_width=3)
+        text = (f"pool centre  x {_r2(S.centre_mm[0]):+.2f}  y {_r2(S.centre_mm[1]):+.2f} mm\n"
+                f"depth {S.depth_mm:.3f} mm")
+        self.scene.plotter.add_point_labels(ball[None] + [0, 0, CENTRE_RADIUS], [text], name="centre_label",
+                                            font_size=12, text_color="#ffffff", shape_color="#2b0f10",
+                                            shape_opacity=0.75, show_points=False, always_visible=True,
+                                            reset_camera=False, render=False)
+        self.scene.request_render()
+
+    def fit_camera(self, points: np.ndarray) -> float:
+        """Aim and narrow the camera so that ``points`` (N, 3, shown units: the surface and the
+        centre marker) fill the view for its current aspect ratio: within FIT_BOX of the view
+        (normalised -1..1; the bottom is left free for the colour bar, the top for the caption).
+        ``reset_camera`` fits a bounding sphere and leaves the surface small; a fixed zoom after
+        it cut the surface off in a narrow view. The view direction is kept; the camera and its
+        focal point move sideways to centre the surface. Returns the view angle (deg)."""
+        cam = self.scene.plotter.camera
+        w, h = (int(v) for v in self.scene.plotter.window_size)
+        aspect = w / h if h > 0 else 1.0
+        P = np.asarray(points, float).reshape(-1, 3)
+        P = P[np.all(np.isfinite(P), axis=1)]
+        if len(P) == 0:
+            return float(cam.view_angle)
+        (bx0, bx1), (by0, by1) = FIT_BOX
+        pos = np.asarray(cam.position, float)
+        foc = np.asarray(cam.focal_point, float)
+        T = np.tan(np.radians(cam.view_angle) / 2)
+        for _ in range(3):          # centring moves the camera sideways: re-measure
+            f = foc - pos
+            dist = float(np.linalg.norm(f))
+            f /= dist
+            up = np.asarray(cam.up, float)
+            up = up - f * (up @ f)
+            up /= np.linalg.norm(up)
+            right = np.cross(f, up)
+            rel = P - pos
+            d = np.maximum(rel @ f, 1e-6)
+            tx, ty = (rel @ right) / d, (rel @ up) / d
+            T = max((ty.max() - ty.min()) / (by1 - by0), (tx.max() - tx.min()) / ((bx1 - bx0) * aspect))
+            sx = (tx.max() + tx.min()) / 2 - T * aspect * (bx0 + bx1) / 2
+            sy = (ty.max() + ty.min()) / 2 - T * (by0 + by1) / 2
+            shift = dist * (sx * right + sy * up)
+            pos, foc = pos + shift, foc + shift
+        angle = float(np.clip(np.degrees(2 * np.arctan(T)), 2.0, 120.0))
+        self.scene.plotter.camera_position = [tuple(pos), tuple(foc), tuple(cam.up)]
+        cam = self.scene.plotter.camera
+        cam.view_angle = angle
+        self.scene.plotter.reset_camera_clipping_range()
+        self.scene.request_render()
+        return angle
 
     def _update_history(self) -> None:
         if not self.history:
@@ -422,6 +545,11 @@ class PoolMode(QWidget):
         self.shutdown()
         self.scene.close()
         super().closeEvent(event)
+
+
+def _r2(v: float) -> float:
+    """Rounded to 0.01 without a negative zero (-0.004 shows as 0.00, not -0.00)."""
+    return round(float(v), 2) + 0.0
 
 
 def _factory(context: Any) -> QWidget:

@@ -35,6 +35,7 @@ from widgets.image_view import ImageView, Points, Polyline, Rect, Text
 from widgets.link_panel import LinkPanel
 
 SIM_PORT = "Simulated controller"
+LINK_EVENTS = ("connected", "disconnected", "controller_silent", "controller_answering", "blocked", "unblocked")
 STAGES = (("roi1", "Arc ROI"), ("arc", "Arc edge + parabola"), ("windows", "Seam windows"),
           ("canny", "Canny edge"), ("curvature", "Curvature"), ("seam", "Seam point"))
 COL = {"roi1": "#ffd23f", "band": "#7f8c99", "edge": "#35a7ff", "parabola": "#ff5cad", "centre": "#33e07a",
@@ -62,6 +63,7 @@ class SeamTrackingPage(QWidget):
         self.context = context
         self.session = None
         self.link = None
+        self._paused_window_source: str | None = None
         self.controller = None
         self.pair = None
         self.source = None
@@ -105,7 +107,11 @@ class SeamTrackingPage(QWidget):
         self.record_btn.setObjectName("seamRecord")
         self.record_btn.setCheckable(True)
         self.record_btn.toggled.connect(self._on_record_toggled)
-        for w_, lab in ((self.source_box, "Source"), (self.port_box, "Port"), (self.baud, "Baud"),
+        self.source_box.setToolTip(
+            "Seam tracking reads its frames from this source itself (the K-TIG torch camera, a replay of one, or "
+            "a camera). The window's source selector feeds the other pages; it is paused while tracking runs, "
+            "so that a camera is not opened twice and the frames get the CPU.")
+        for w_, lab in ((self.source_box, "Tracking source"), (self.port_box, "Port"), (self.baud, "Baud"),
                         (self.protocol, "Protocol")):
             bar.addWidget(QLabel(lab))
             bar.addWidget(w_)
@@ -125,17 +131,22 @@ class SeamTrackingPage(QWidget):
             self.stage_boxes[key] = cb
             stages.addWidget(cb)
         stages.addStretch(1)
+        rois = QHBoxLayout()
         self.keep_roi_btn = QPushButton("Keep these ROIs")
         self.keep_roi_btn.clicked.connect(self._keep_rois)
         self.relocate_btn = QPushButton("Locate again")
         self.relocate_btn.clicked.connect(self._relocate_rois)
-        stages.addWidget(self.keep_roi_btn)
-        stages.addWidget(self.relocate_btn)
+        rois.addWidget(QLabel("ROI1 and the seam search band, once per sensor:"))
+        rois.addWidget(self.keep_roi_btn)
+        rois.addWidget(self.relocate_btn)
+        rois.addStretch(1)
         left = QWidget()
+        left.setMinimumWidth(stages.sizeHint().width())  # every stage label stays whole
         ll = QVBoxLayout(left)
         ll.setContentsMargins(0, 0, 0, 0)
         ll.addWidget(self.view, 1)
         ll.addLayout(stages)
+        ll.addLayout(rois)
 
         # ---- right: plot, figures, link
         self.plot = DeviationPlot()
@@ -230,17 +241,23 @@ class SeamTrackingPage(QWidget):
             if port == SIM_PORT or not port:
                 from core.sim.controller import PtyPair, VirtualController
 
+                from core.sim.controller import wait_for
+
                 self.pair = PtyPair()
                 self.controller = VirtualController(self.pair.b, self.baud.value(), framing,
                                                     scene=getattr(self.source, "scene", None)).start()
+                # it listens before the first frame (opening a port discards what waits in it)
+                ctl = self.controller
+                wait_for(lambda: ctl.stats().connected, 2.0)
                 dev = self.pair.a
             else:
                 dev = port
             # the watchdog trips after 3 missed frames (at least 100 ms)
             fps = float(getattr(self.source, "nominal_fps", 0) or 30.0)
             self.link = SerialLink(dev, self.baud.value(), framing, SafetyParams(watchdog_s=max(0.1, 3.0 / fps)),
+                                   require_acks=self.controller is not None,
                                    on_event=lambda k, i: self._bridge.link_event.emit(k, i)
-                                   if k in ("connected", "disconnected") else None)
+                                   if k in LINK_EVENTS else None)
             self.link.start()
             self.link_panel.set_port(port or SIM_PORT, framing)
             self.session = TrackingSession(self.source, self.pipeline, self.link, frames=frames,
@@ -256,7 +273,9 @@ class SeamTrackingPage(QWidget):
         self.context.settings.set("serial_protocol", framing)
         self.plot.clear()
         self._t_started = time.monotonic()
-        self.status.setText(f"Tracking {spec} -> {port or SIM_PORT} ({framing}).")
+        note = self._pause_window_source()
+        self.status.setText(f"Tracking {self.source_box.currentText() if spec == self.source_box.currentData() else spec}"
+                            f" -> {port or SIM_PORT} ({framing}).{note}")
         if not self.track_btn.isChecked():
             self.track_btn.blockSignals(True)
             self.track_btn.setChecked(True)
@@ -283,10 +302,32 @@ class SeamTrackingPage(QWidget):
             self.status.setText(f"Stopped: {summary.frames_processed} frames, {summary.valid} sent as offsets, "
                                 f"{summary.held} held{lat}." + (f" Recorded to {info['folder']}." if info else ""))
 
+    def _pause_window_source(self) -> str:
+        """The window's own source (other pages) pauses while this page tracks: a camera can be
+        opened once, and the tracking frames get the CPU. Returns a note for the status line."""
+        runner = getattr(self.context, "source_runner", None)
+        spec = getattr(runner, "spec", "") if runner is not None else ""
+        if not spec:
+            return ""
+        self._paused_window_source = spec
+        runner.close_source()
+        msg = "Seam tracking reads its own source; the window's source is paused until tracking stops."
+        if hasattr(self.context, "status_message"):
+            self.context.status_message.emit(msg)
+        return " " + msg
+
+    def _resume_window_source(self) -> None:
+        spec, self._paused_window_source = self._paused_window_source, None
+        if spec and hasattr(self.context, "request_source"):
+            self.context.request_source(spec)
+
     def _teardown(self) -> None:
         if self.session is not None:
             self.session.stop(5.0)
         self.session = None
+        self._resume_window_source()
+        if hasattr(self.context, "set_link_state"):
+            self.context.set_link_state("off", "")
         if self.link is not None:
             self.link.stop()
             self.link_panel.set_stats(self.link.stats())
@@ -390,15 +431,24 @@ class SeamTrackingPage(QWidget):
             self._latest = (res, frame)
 
     def _on_link_event(self, kind: str, info: dict) -> None:
+        from app.commands.track import _event_message
+
         if kind == "disconnected":
             self.status.setText(f"Link lost on {info.get('port')}: {info.get('error')}. Tracking continues; "
                                 "offsets are held back until the port returns.")
         elif kind == "connected" and info.get("reconnect"):
             self.status.setText(f"Link back on {info.get('port')}.")
+        elif kind in ("controller_silent", "controller_answering", "blocked", "unblocked"):
+            msg = _event_message(kind, info) or kind
+            self.status.setText(msg[len("link: "):] if msg.startswith("link: ") else msg)
 
     def _poll_link(self) -> None:
         if self.link is not None:
-            self.link_panel.set_stats(self.link.stats())
+            st = self.link.stats()
+            self.link_panel.set_stats(st)
+            if hasattr(self.context, "set_link_state"):
+                state, text = LinkPanel.summary(st)
+                self.context.set_link_state(state, text)
         if self.session is not None and not self.session.running:
             err = self.session.error
             self.stop_tracking()  # the source ended, or the session failed
