@@ -662,7 +662,7 @@ def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress
         sq += float((res ** 2).sum())
         npts += len(res)
     if npts == 0:
-        listed = [f"{v.name or f'view {i + 1}'}: {v.reason}" for i, v in enumerate(views)]
+        listed = [f"{v.name or f'view {i + 1}'}: {v.reason.rstrip('. ')}" for i, v in enumerate(views)]
         raise CalibrationError(
             f"The target was not found in any of the {len(detections)} verification views; nothing to verify. "
             "Not detected: " + "; ".join(listed[:6]) + (" ..." if len(listed) > 6 else "") + ".")

@@ -7,8 +7,11 @@
 - ``render_board(camera, T_cam_board, spec, ...)``: a sensor image (uint8) and its truth, with
   ``truth["corners_px"]`` the exact projections of ``spec.object_points()`` (distortion included).
 - ``random_board_poses(...)``: poses that keep the whole pattern in view.
+- ``calibration_poses(...)``: a designed pose set for calibration (the board filling the field
+  at several distances, tilted 20-55 deg about both image axes and the diagonals in turn);
+  about twice as good a principal point as random poses (see ``calibration_poses``).
 - scene ``board`` (and ``board_charuco``, ``board_acircles``): a board held by a hand, moving
-  slowly between poses and pausing at each, for the wizard's still-board auto-capture.
+  slowly between designed poses and pausing at each, for the wizard's still-board auto-capture.
 
 Frames: board frame as in ``calibration_targets.spec`` (origin at the first inner corner, x
 along cols, y along rows, +z into the board); ``T_cam_board`` maps board points to the camera
@@ -484,6 +487,66 @@ def random_board_poses(
     return poses
 
 
+def calibration_poses(
+    camera: CameraModel,
+    spec: TargetSpec,
+    n: int,
+    rng: np.random.Generator,
+    tilt_deg: tuple[float, float] = (20.0, 55.0),
+    fill: tuple[float, float] = (0.9, 1.2),
+    centre_spread: float = 0.15,
+    roll_deg: tuple[float, float] = (-5.0, 5.0),
+    n_axes: int = 8,
+    border_px: float = 8.0,
+    max_tries: int = 40000,
+) -> list[np.ndarray]:
+    """``n`` T_cam_board (4x4, mm) designed for an intrinsics calibration, whole pattern in view.
+
+    Pose k is tilted by a uniform angle in ``tilt_deg`` about the in-plane axis at
+    k x 360 / ``n_axes`` deg (+- half a step) from the camera x axis, so that consecutive poses
+    tilt about the image x axis, the y axis and the diagonals, both ways; its distance makes the
+    pattern span ``fill`` (uniform; fraction of the image width when square-on) of the field,
+    so the board fills the image at several distances (a pose that does not fit is redrawn; the
+    distances are relaxed by 10 % when a pose cannot be placed after 2000 draws); its centre lies
+    within ``centre_spread`` (fraction of the image size) of the image centre; roll about the
+    board normal is small (``roll_deg``) so the rectangular board covers the image corners.
+
+    Why (measured with ``calibrate_intrinsics``, standard model, 0.03 px corner noise, 25 views
+    of chessboard_12x9_5mm through ``CameraModel.paper_default()``, a 25 mm lens with a 15 deg
+    field): the principal point's 1-sigma is 0.70 px with these poses against 1.46 px with
+    ``random_board_poses`` (tilt 15-50 deg, 55-90 % fill); filling the field matters most,
+    strong tilts alone (40-60 deg at a smaller fill) do not help (1.1-2 px). 8 mm lens: 0.09 px
+    against 0.20 px. Raises ValueError when the board cannot be placed.
+    """
+    w, h = camera.size
+    d0, d1 = default_distance_range(camera, spec, (fill[0], fill[1]))
+    poses: list[np.ndarray] = []
+    tries = since = 0
+    relax = 1.0
+    while len(poses) < n:
+        tries += 1
+        since += 1
+        if tries > max_tries:
+            raise ValueError(
+                f"could only place {len(poses)} of {n} board poses fully in view "
+                f"(distance {d0:.0f}-{d1 * relax:.0f} mm, tilt {tilt_deg} deg)")
+        if since > 2000:
+            relax *= 1.1
+            since = 0
+        k = len(poses)
+        step = 2 * np.pi / n_axes
+        axis = k * step + rng.uniform(-0.5, 0.5) * step
+        tilt = np.deg2rad(rng.uniform(*tilt_deg))
+        d = rng.uniform(d0 * relax, d1 * relax)
+        centre = ((0.5 + rng.uniform(-centre_spread, centre_spread)) * (w - 1),
+                  (0.5 + rng.uniform(-centre_spread, centre_spread)) * (h - 1))
+        T = pose_from_params(camera, spec, d, centre, tilt, axis, np.deg2rad(rng.uniform(*roll_deg)))
+        if pose_in_view(camera, spec, T, border_px):
+            poses.append(T)
+            since = 0
+    return poses
+
+
 def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
     """Pose between T0 (s = 0) and T1 (s = 1): slerp of the rotation, lerp of the translation."""
     R0, R1 = T0[:3, :3], T1[:3, :3]
@@ -522,6 +585,12 @@ class BoardScene:
 
     def __len__(self) -> int:
         return len(self.poses) * self.period
+
+    @property
+    def n_frames(self) -> int:
+        """Frames of one pass over every pose (``weldscope sim board`` records this many, at
+        most 500; the live GUI loops)."""
+        return len(self)
 
     def pose_at(self, index: int) -> tuple[np.ndarray, bool, int]:
         """(T_cam_board, still, pose index) of frame ``index``."""
@@ -563,12 +632,13 @@ def make_board_scene(
     seed: int = 0,
     camera: CameraModel | None = None,
     spec: TargetSpec | str | None = None,
-    n_poses: int = 24,
+    n_poses: int = 22,
     hold_frames: int = 12,
     move_frames: int = 10,
     fps: float = 10.0,
     supersample: int = 1,
-    tilt_deg: tuple[float, float] = (5.0, 40.0),
+    tilt_deg: tuple[float, float] = (20.0, 55.0),
+    fill: tuple[float, float] = (0.9, 1.2),
     read_noise_dn: float = 1.5,
     blur_sigma_px: float = 0.6,
     background: float | str = "room",
@@ -579,14 +649,18 @@ def make_board_scene(
     """Build a hand-held board scene (see ``BoardScene``). ``spec`` may be a TargetSpec, a
     standard target name or a definition path; default ``chessboard_9x6_7mm`` (fits the paper's
     25 mm profile camera at 300-600 mm). ``supersample`` defaults to 1 for live speed: the
-    albedo is area-filtered per sample, so edges stay at their exact sub-pixel position."""
+    albedo is area-filtered per sample, so edges stay at their exact sub-pixel position.
+
+    Poses: ``calibration_poses`` (the board fills ``fill`` of the field, tilted ``tilt_deg``
+    about both image axes and the diagonals in turn). The default 22 poses x 22 frames = 484
+    frames: one pass is ``n_frames``, so ``weldscope sim board`` records 22 still poses."""
     camera = camera or CameraModel.paper_default()
     if spec is None:
         spec = DEFAULT_SIM_TARGET
     if isinstance(spec, str):
         spec = find_target(spec)
     rng = np.random.default_rng(seed)
-    poses = random_board_poses(camera, spec, n_poses, rng, tilt_deg=tilt_deg)
+    poses = calibration_poses(camera, spec, n_poses, rng, tilt_deg=tilt_deg, fill=fill)
     opts = dict(read_noise_dn=read_noise_dn, blur_sigma_px=blur_sigma_px, background=background, hand=hand)
     opts.update(render_options)
     return BoardScene(camera=camera, spec=spec, poses=poses, seed=seed, name=name, nominal_fps=fps,

@@ -167,4 +167,5 @@ def test_live_guidance_is_never_cut_off(qtbot, ctx, page):
     b = page.live_banner
     assert b.wordWrap() and b.isVisible()
     assert b.fontMetrics().horizontalAdvance(msg) > b.width()      # the sentence needs more than one line here ...
-    assert b.heightForWidth(b.width()) <= b.height() + 1          # ... and every wrapped line is shown
+    # ... and every wrapped line is shown once the layout has settled after the text changed
+    qtbot.waitUntil(lambda: b.heightForWidth(b.width()) <= b.height() + 1, timeout=3000)
