@@ -1,7 +1,9 @@
 """``python -m bench camera``: camera intrinsics on simulated sets with known K and distortion.
 
 For each set (camera x views x noise): render the views (area-filtered renderer, lens
-distortion, blur, shot + read noise, cluttered background), detect, and solve with
+distortion, blur, shot + read noise, cluttered background) at designed poses
+(``core.sim.board.calibration_poses``: the board filling the field at several distances, tilted
+20-55 deg about both image axes and the diagonals in turn), detect, and solve with
 - **weldscope**: SB + adaptive cornerSubPix detections, ``calibrate_intrinsics`` (standard
   5-coefficient model, outlier rejection, std deviations, 5-fold held-out figure);
 - **baseline**: plain ``cv2.calibrateCamera`` (default flags) on the *same* detections;
@@ -18,9 +20,14 @@ Bars (issue 3): focal <= 0.05 %, principal point <= 0.5 px, RMS <= 0.1 px on 128
 method but reports no intrinsics accuracy; its figure is the end-to-end 3-D error (0.0688 mm).
 
 Cameras: "wide" = 1280x1024, 5.2 um, 8 mm lens (f = 1538 px), distortion k1 -0.22; "paper" =
-``CameraModel.paper_default()`` (25 mm lens, f = 4808 px, 15 deg field of view). With the
+``CameraModel.paper_default()`` (25 mm lens, f = 4808 px, 15 deg field of view). Every set
+counts for the verdict; a set that misses a bar is printed as FAIL with the reason. With the
 narrow paper lens the principal point is nearly interchangeable with the tangential
-coefficients and a camera rotation, so its pp error is reported with its 1-sigma for honesty.
+coefficients and a camera rotation: the solver's own 1-sigma of the principal point is printed
+next to its error, and when 2 sigma exceeds the 0.5 px bar the FAIL says that the bar is beyond
+what these views can identify (the model-error column shows that the projections still agree).
+One extra set ("random poses") repeats the 25-view paper set with the old random pose sampler
+(tilt 15-50 deg, 55-90 % fill) to show what the pose design buys.
 """
 from __future__ import annotations
 
@@ -35,7 +42,7 @@ from calibration_targets.spec import find_target
 from core.calib.detect import detect_target
 from core.calib.intrinsics import calibrate_intrinsics
 from core.camera import CameraModel
-from core.sim.board import default_distance_range, random_board_poses, render_board
+from core.sim.board import calibration_poses, default_distance_range, random_board_poses, render_board
 
 
 def wide_camera() -> CameraModel:
@@ -66,10 +73,13 @@ def model_error_px(true: CameraModel, est: CameraModel, n: int = 24) -> tuple[fl
     return raw, aligned
 
 
-def make_set(cam: CameraModel, spec, n: int, sigma: float, blur: float, seed: int):
+def make_set(cam: CameraModel, spec, n: int, sigma: float, blur: float, seed: int, design: str = "designed"):
     rng = np.random.default_rng(seed)
-    poses = random_board_poses(cam, spec, n, rng, tilt_deg=(15.0, 50.0),
-                               distance_mm=default_distance_range(cam, spec, (0.55, 0.9)))
+    if design == "designed":
+        poses = calibration_poses(cam, spec, n, rng)
+    else:  # the earlier sampler, for comparison
+        poses = random_board_poses(cam, spec, n, rng, tilt_deg=(15.0, 50.0),
+                                   distance_mm=default_distance_range(cam, spec, (0.55, 0.9)))
     imgs = []
     for T in poses:
         img, _ = render_board(cam, T, spec, rng=rng, read_noise_dn=sigma, blur_sigma_px=blur,
@@ -92,64 +102,101 @@ def plain_calibrate(dets, size):
     return rms, K, dist.ravel()
 
 
+BAR_FOCAL_PCT, BAR_PP_PX, BAR_RMS_PX, BAR_SOLVE_S, BAR_DETECT_S = 0.05, 0.5, 0.1, 3.0, 0.150
+
+
+def verdict(f_e: float, pp_e: float, pp_sd: float, rms: float, n: int, t_solve: float) -> list[str]:
+    """Reasons a set misses the bars (empty: PASS)."""
+    fails = []
+    if not f_e <= BAR_FOCAL_PCT:
+        fails.append(f"focal error {f_e:.4f} % > {BAR_FOCAL_PCT} %")
+    if not pp_e <= BAR_PP_PX:
+        why = f"principal point error {pp_e:.2f} px > {BAR_PP_PX} px"
+        if 2 * pp_sd > BAR_PP_PX:
+            why += (f" (the solver's own 1-sigma is {pp_sd:.2f} px, 2-sigma {2 * pp_sd:.2f} px > the bar: "
+                    "these views do not identify the principal point to 0.5 px)")
+        fails.append(why)
+    if not rms <= BAR_RMS_PX:
+        fails.append(f"RMS {rms:.3f} px > {BAR_RMS_PX} px")
+    if n >= 25 and not t_solve <= BAR_SOLVE_S:
+        fails.append(f"solve {t_solve:.2f} s > {BAR_SOLVE_S} s")
+    return fails
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="bench camera")
     ap.add_argument("--quick", action="store_true", help="one set per camera (15 views, 2 DN)")
     ap.add_argument("--cameras", default="wide,paper")
+    ap.add_argument("--no-compare", action="store_true", help="skip the random-poses comparison set")
     args = ap.parse_args(argv)
-    sets = [(15, 2.0, 0.8)] if args.quick else [(15, 1.0, 0.7), (15, 3.0, 1.0), (25, 1.0, 0.7), (25, 3.0, 1.0)]
+    sets = [(15, 2.0, 0.8, "designed")] if args.quick else \
+        [(15, 1.0, 0.7, "designed"), (15, 3.0, 1.0, "designed"), (25, 1.0, 0.7, "designed"), (25, 3.0, 1.0, "designed")]
     rows = []
-    bars_ok = True
-    paper_pp_ok = True
+    failed_sets: list[str] = []
     det_times = []
+    pp_summary = []
     for cam_name in args.cameras.split(","):
         make_cam, target = CAMERAS[cam_name]
         cam = make_cam()
         spec = find_target(target)
-        for si, (n, sigma, blur) in enumerate(sets):
-            imgs = make_set(cam, spec, n, sigma, blur, seed=100 + si)
+        cam_sets = list(sets)
+        if cam_name == "paper" and not args.quick and not args.no_compare:
+            cam_sets.append((25, 1.0, 0.7, "random"))
+        for si, (n, sigma, blur, design) in enumerate(cam_sets):
+            imgs = make_set(cam, spec, n, sigma, blur, seed=100 + si % len(sets), design=design)
             dets = [detect_target(im, spec, name=f"v{k:02d}") for k, im in enumerate(imgs)]
             det_times.append(best_time(lambda: detect_target(imgs[0], spec), repeat=7))
             res = calibrate_intrinsics(dets, model="standard")
             t_solve = best_time(lambda: calibrate_intrinsics(dets, model="standard"), repeat=3)
             f_e, pp_e, m_e = _errors(cam, res.camera.K, res.camera.dist)
             pp_sd = float(np.hypot(res.std_intrinsics.get("cx", 0), res.std_intrinsics.get("cy", 0)))
-            label = f"{cam_name} {n}v {sigma:g}DN b{blur:g}"
-            rows.append((label, "weldscope", f_e, pp_e, pp_sd, m_e, res.rms_px,
+            f_sd = 100 * res.std_intrinsics.get("fx", 0) / res.camera.K[0, 0]
+            label = f"{cam_name} {n}v {sigma:g}DN b{blur:g}" + (" random poses" if design == "random" else "")
+            rows.append((label, "weldscope", f_e, f_sd, pp_e, pp_sd, m_e, res.rms_px,
                          res.holdout_rms_px if res.holdout_rms_px is not None else float("nan"), t_solve,
                          f"{sum(d.found for d in dets)}/{n}"))
             rms_b, Kb, db = plain_calibrate(dets, cam.size)
             t_b = best_time(lambda: plain_calibrate(dets, cam.size), repeat=3)
             fb, ppb, mb = _errors(cam, Kb, db)
-            rows.append(("", "calibrateCamera", fb, ppb, float("nan"), mb, rms_b, float("nan"), t_b, ""))
-            dets_acc = [detect_target(im, spec, refine="sb_accuracy") for im in imgs]
-            if sum(d.found for d in dets_acc) >= 3:
-                rms_a, Ka, da = plain_calibrate(dets_acc, cam.size)
-                fa, ppa, ma = _errors(cam, Ka, da)
-                rows.append(("", "SB-accuracy+cC", fa, ppa, float("nan"), ma, rms_a, float("nan"), float("nan"),
-                             f"{sum(d.found for d in dets_acc)}/{n}"))
-            ok = f_e <= 0.05 and res.rms_px <= 0.1 and (n < 25 or t_solve <= 3.0)
-            pp_ok = pp_e <= 0.5
-            if cam_name == "paper":
-                paper_pp_ok &= pp_ok
-            else:
-                ok &= pp_ok
-            bars_ok &= ok
-            verdict = "meets the bars" if ok and pp_ok else (
-                "meets the focal/RMS/time bars; pp bar (0.5 px) NOT met: with this lens the pp is only "
-                f"determined to {pp_sd:.1f} px (1 sigma)" if ok else "MISSES the bars")
-            print(f"{label}: focal {f_e:.4f} %, pp {pp_e:.3f} px (1-sigma {pp_sd:.2f}), RMS {res.rms_px:.4f} px, "
-                  f"solve {t_solve:.2f} s -> {verdict}", flush=True)
+            rows.append(("", "calibrateCamera", fb, float("nan"), ppb, float("nan"), mb, rms_b, float("nan"), t_b, ""))
+            if design == "designed":
+                dets_acc = [detect_target(im, spec, refine="sb_accuracy") for im in imgs]
+                if sum(d.found for d in dets_acc) >= 3:
+                    rms_a, Ka, da = plain_calibrate(dets_acc, cam.size)
+                    fa, ppa, ma = _errors(cam, Ka, da)
+                    rows.append(("", "SB-accuracy+cC", fa, float("nan"), ppa, float("nan"), ma, rms_a, float("nan"),
+                                 float("nan"), f"{sum(d.found for d in dets_acc)}/{n}"))
+            fails = verdict(f_e, pp_e, pp_sd, res.rms_px, n, t_solve)
+            if res.problems:
+                fails.append("the solve was flagged implausible: " + res.problems[0])
+            if design == "designed":
+                pp_summary.append((label, pp_e, pp_sd))
+                if fails:
+                    failed_sets.append(label)
+            luck = "" if fails or 2 * pp_sd <= BAR_PP_PX else (
+                f" (the pp is inside the bar by chance: its 1-sigma is {pp_sd:.2f} px, 2-sigma {2 * pp_sd:.2f} px)")
+            print(f"{label}: focal {f_e:.4f} % (1-sigma {f_sd:.4f} %), pp {pp_e:.3f} px (1-sigma {pp_sd:.2f}), "
+                  f"RMS {res.rms_px:.4f} px, solve {t_solve:.2f} s -> "
+                  + ("PASS" + luck if not fails else "FAIL: " + "; ".join(fails))
+                  + (" [comparison only, not counted]" if design == "random" else ""), flush=True)
     print()
-    print(table(rows, ("set", "method", "focal err %", "pp err px", "pp 1-sigma px", "model err px", "RMS px",
-                       "held-out px", "solve s", "views")))
+    print(table(rows, ("set", "method", "focal err %", "focal 1-sigma %", "pp err px", "pp 1-sigma px", "model err px",
+                       "RMS px", "held-out px", "solve s", "views")))
     print()
+    det_ok = max(det_times) <= BAR_DETECT_S
     print(f"detection of one 1280x1024 view (SB + cornerSubPix): best {1000 * min(det_times):.0f} ms, "
-          f"worst set {1000 * max(det_times):.0f} ms (bar 150 ms); timings best-of-N on a shared, loaded machine")
-    print("bars: focal <= 0.05 %, pp <= 0.5 px, RMS <= 0.1 px, 25-view solve <= 3 s: "
-          + ("met on every set" if bars_ok else "NOT all met")
-          + ("" if paper_pp_ok or "paper" not in args.cameras else
-             ", except the principal point of the 25 mm paper lens (see its 1-sigma: not identifiable to 0.5 px "
-             "with 15-25 views, it trades off against p1/p2 and the board rotations; the model error column "
-             "shows the projections still agree)"))
-    return 0 if bars_ok else 1
+          f"worst set {1000 * max(det_times):.0f} ms (bar {1000 * BAR_DETECT_S:.0f} ms) -> {'PASS' if det_ok else 'FAIL'}; "
+          "timings best-of-N on a shared, loaded machine")
+    worst_sd = max((sd for lab, _e, sd in pp_summary if lab.startswith("paper")), default=None)
+    if worst_sd is not None:
+        best_sd = min(sd for lab, _e, sd in pp_summary if lab.startswith("paper"))
+        print(f"principal point of the 25 mm paper lens (15 deg field): the solver's own 1-sigma is "
+              f"{best_sd:.2f}-{worst_sd:.2f} px on these 15-25 view sets (2-sigma {2 * best_sd:.2f}-{2 * worst_sd:.2f} px "
+              f"vs the {BAR_PP_PX} px bar). Where 2-sigma exceeds the bar, the bar is at or beyond what the views "
+              "can identify: the pp trades off against p1/p2 and the board rotations (model err column: the "
+              "projections still agree).")
+    ok = not failed_sets and det_ok
+    print(f"bars: focal <= {BAR_FOCAL_PCT} %, pp <= {BAR_PP_PX} px, RMS <= {BAR_RMS_PX} px, 25-view solve <= "
+          f"{BAR_SOLVE_S:g} s, detection <= {1000 * BAR_DETECT_S:.0f} ms: "
+          + ("PASS on every set" if ok else "FAIL on " + (", ".join(failed_sets) if failed_sets else "detection time")))
+    return 0 if ok else 1

@@ -4,7 +4,9 @@ Simulated: scene "light-plane" (paper camera 1280x1024, 5.2 um, 25 mm lens, lase
 150 mm; 9x6 x 3 mm chessboard; speckle, noise, blur), laser-off/laser-on pairs and single images.
 The plane is fitted from stripes found by Weldscope's detector and, in the same run, by a plain
 grey-centroid and a plain full-image Steger (same poses, same robust fit). Errors against the
-simulator's exact plane: normal angle, distance, and point-to-true-plane RMS. Bar (issue 4):
+simulator's exact plane: the fitted plane's error along the camera rays (at the calibration
+points and over the whole image), the normal angle, and the measured points' distance to the true
+plane; beside the fit residual, which alone can look better than the plane is. Bar (issue 4):
 fit RMS <= 0.02 mm. Real: the six laser_on_chessboard photos with their repository's intrinsics.
 
     python -m bench plane [--poses N] [--seeds N]
@@ -19,8 +21,8 @@ import numpy as np
 
 from bench._util import table
 from core.errors import CalibrationError
-from core.laser.plane import fit_light_plane, observe_pose, observe_view, pattern_region_mm
-from core.laser.stripe import StripeParams, centroid_columns, extract_stripe, steger_full_image
+from core.laser.plane import calibration_stripe_params, fit_light_plane, observe_pose, observe_view, pattern_region_mm
+from core.laser.stripe import centroid_columns, extract_stripe, steger_full_image
 
 BAR_RMS_MM = 0.02
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "laser_on_chessboard"
@@ -37,7 +39,7 @@ def _baseline_obs(sc, off, on, name, method):
 
     det = detect_target(off, sc.spec)
     img = stripe_image_for(off, on)
-    orient = extract_stripe(img, StripeParams(orientation="auto")).orientation
+    orient = extract_stripe(img, calibration_stripe_params()).orientation
     work = img if orient == "horizontal" else np.ascontiguousarray(img.T)
     pts = centroid_columns(work) if method == "centroid" else steger_full_image(work)
     uv = pts.uv if orient == "horizontal" else pts.uv[:, ::-1]
@@ -69,13 +71,32 @@ def simulated(n_poses: int, seeds: int) -> list[tuple]:
                 rows.append((seed, method, len(obs), "fail", "", "", "", "", str(exc)[:40]))
                 continue
             dt = (time.perf_counter() - t0) / n_poses
-            pts = np.vstack([o.points_cam for o in obs])
+            pts = fit.points
             true_rms = float(np.sqrt(np.mean((pts @ n - d) ** 2)))
-            # plane offset where it is used: at the sensor origin (the optical axis on the true plane)
-            origin = sc.rig.T_cam_sensor[:3, 3]
-            rows.append((seed, method, len(obs), fit.rms_mm, fit.max_mm, true_rms, _angle(fit.plane.normal, n),
-                         float(fit.plane.signed_distance(origin[None])[0]), f"{1e3 * dt:.0f} ms/view"))
+            # the fitted plane's own error, where it is used: along the camera's rays, the distance
+            # between the points where a ray meets the fitted and the true plane (a profile point's
+            # error from the calibration), at the calibration points and over the whole image
+            err_pts = _plane_error_mm(fit.plane, n, d, pts[fit.inliers])
+            err_img = _plane_error_mm(fit.plane, n, d, _image_rays(sc.camera))
+            rows.append((seed, method, len(fit.per_pose), fit.rms_mm, fit.max_mm,
+                         float(np.sqrt(np.mean(err_pts ** 2))), float(np.sqrt(np.mean(err_img ** 2))),
+                         float(err_img.max()), true_rms, _angle(fit.plane.normal, n), f"{1e3 * dt:.0f} ms/view"))
     return rows
+
+
+def _image_rays(camera, n: int = 33) -> np.ndarray:
+    """Rays (unit, camera frame) through an n x n grid of pixels over the whole image."""
+    us, vs = np.meshgrid(np.linspace(0, camera.width - 1, n), np.linspace(0, camera.height - 1, n))
+    return camera.rays(np.column_stack([us.ravel(), vs.ravel()]))
+
+
+def _plane_error_mm(plane, n_true: np.ndarray, d_true: float, rays_or_points: np.ndarray) -> np.ndarray:
+    """|X_fit - X_true| (mm) along the rays through ``rays_or_points`` (directions or points)."""
+    r = np.asarray(rays_or_points, float)
+    r = r / np.linalg.norm(r, axis=1, keepdims=True)
+    x_fit = r * (plane.distance_mm / (r @ plane.normal))[:, None]
+    x_true = r * (d_true / (r @ n_true))[:, None]
+    return np.linalg.norm(x_fit - x_true, axis=1)
 
 
 def real() -> list[tuple]:
@@ -105,11 +126,18 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     rows = simulated(args.poses, args.seeds)
     print("Light plane on simulated poses (paper camera, 45 deg, 150 mm); errors against the exact plane:")
-    print(table(rows, ("seed", "stripes", "poses", "fit_rms_mm", "fit_max_mm", "pts_to_true_rms_mm", "normal_err_deg",
-                       "offset_at_origin_mm", "time")))
+    print(table(rows, ("seed", "stripes", "poses", "fit_rms_mm", "fit_max_mm", "plane_err_rms_at_pts_mm",
+                       "plane_err_rms_image_mm", "plane_err_max_image_mm", "pts_to_true_rms_mm", "normal_err_deg",
+                       "time")))
+    print("fit_rms/max: residuals of the inliers to the fitted plane (what the file reports); plane_err: the fitted\n"
+          "plane against the simulator's true plane along the camera rays (at the calibration points; over a 33 x 33\n"
+          "pixel grid of the whole image); pts_to_true: every measured point (outliers included) to the true plane.")
     ours = [r for r in rows if str(r[1]).startswith("ours") and r[3] != "fail"]
     worst = max(r[3] for r in ours) if ours else float("nan")
-    print(f"\nBar: fit RMS <= {BAR_RMS_MM} mm -> worst of ours {worst:.4f} mm: {'PASS' if worst <= BAR_RMS_MM else 'FAIL'}")
+    worst_err = max(r[6] for r in ours) if ours else float("nan")
+    print(f"\nBar: fit RMS <= {BAR_RMS_MM} mm -> worst of ours {worst:.4f} mm: {'PASS' if worst <= BAR_RMS_MM else 'FAIL'}; "
+          f"the plane's own error over the image (RMS vs the true plane) is at most {worst_err:.4f} mm"
+          f" ({'within' if worst_err <= BAR_RMS_MM else 'ABOVE'} {BAR_RMS_MM} mm)")
     rr = real()
     if rr:
         print(table(rr, ("pose", "inliers", "points", "rms_mm", "max_mm")))

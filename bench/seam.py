@@ -12,17 +12,19 @@ refinement), the parabola fitted to the whole arc perimeter, no temporal filter.
 Speed at the paper's image size (1280 x 1024): best-of-N and the run's p50 / p99 of the
 per-frame pipeline (adaptive ROI2 and whole-band search), against a straightforward baseline:
 the whole frame denoised and every window's descriptors computed one by one (as in training).
-Timings are wall-clock on this machine, shared with other jobs: read best-of-N as the speed and
-the percentiles as what load does to it.
+Timings: wall clock and, beside it, the CPU time of the calling thread (``time.thread_time``),
+which other jobs on a shared machine do not inflate: read best-of-N wall and the CPU figures as
+the speed, the wall percentiles as what load does to it.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 
-from bench._util import best_time, table
+from bench._util import table
 from core.seam.arc import arc_centreline
 from core.seam.denoise import denoise
 from core.seam.deviation import FilterParams
@@ -61,6 +63,16 @@ def naive_frame(pipe: SeamPipeline, gray: np.ndarray) -> None:
         seam_point(work, r.roi)
 
 
+def _best_wall_cpu(fn, repeat: int) -> tuple[float, float]:
+    """(best wall s, best CPU s of this thread) over ``repeat`` calls."""
+    bw = bc = float("inf")
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.thread_time()
+        fn()
+        bw, bc = min(bw, time.perf_counter() - t), min(bc, time.thread_time() - c)
+    return bw, bc
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="bench seam", description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=21)
@@ -78,6 +90,7 @@ def main(argv: list[str]) -> int:
     rows = {"ours": [], "literal": []}
     held = {"ours": 0, "literal": 0}
     times: list[float] = []
+    cpus: list[float] = []
     torch_err = []
     n_after = 0
     t0 = time.time()
@@ -90,6 +103,8 @@ def main(argv: list[str]) -> int:
             r = pipe.process(f)
             if name == "ours" and i > 0:
                 times.append(r.elapsed_ms)
+                if r.cpu_ms is not None:
+                    cpus.append(r.cpu_ms)
             if s < 20.0:
                 continue
             if r.valid:
@@ -133,18 +148,21 @@ def main(argv: list[str]) -> int:
         pipe._last_roi2 = None
         pipe.process(f2)
 
-    bt_track = best_time(tracked, a.repeat)
-    bt_full = best_time(full_band, a.repeat)
-    bt_naive = best_time(lambda: naive_frame(pipe, f2.image), max(2, a.repeat // 3))
+    bt_track, ct_track = _best_wall_cpu(tracked, a.repeat)
+    bt_full, ct_full = _best_wall_cpu(full_band, a.repeat)
+    bt_naive, ct_naive = _best_wall_cpu(lambda: naive_frame(pipe, f2.image), max(2, a.repeat // 3))
     h, w = keep.image.shape[:2]
-    print(f"\nPer-frame pipeline at {w} x {h} px (bar <= 10 ms; machine shared with other jobs):")
+    c = np.array(cpus) if cpus else np.array([np.nan])
+    print(f"\nPer-frame pipeline at {w} x {h} px (bar <= 10 ms; machine shared with other jobs, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores):")
     print(table([
-        ("adaptive ROI2 (tracking), best of %d" % a.repeat, bt_track * 1e3, f"{bt_naive / bt_track:.0f}x"),
-        ("whole search band, best of %d" % a.repeat, bt_full * 1e3, f"{bt_naive / bt_full:.0f}x"),
-        ("replica run p50", float(np.percentile(t, 50)), ""),
-        ("replica run p99", float(np.percentile(t, 99)), ""),
-        ("baseline: whole-frame denoise, per-window descriptors", bt_naive * 1e3, "1x"),
-    ], ("", "ms", "speed-up vs baseline")))
+        ("adaptive ROI2 (tracking), best of %d" % a.repeat, bt_track * 1e3, ct_track * 1e3,
+         f"{bt_naive / bt_track:.0f}x"),
+        ("whole search band, best of %d" % a.repeat, bt_full * 1e3, ct_full * 1e3, f"{bt_naive / bt_full:.0f}x"),
+        ("replica run p50", float(np.percentile(t, 50)), float(np.percentile(c, 50)), ""),
+        ("replica run p99", float(np.percentile(t, 99)), float(np.percentile(c, 99)), ""),
+        ("baseline: whole-frame denoise, per-window descriptors", bt_naive * 1e3, ct_naive * 1e3, "1x"),
+    ], ("", "wall ms", "CPU ms", "speed-up vs baseline (wall)")))
     ok = m_o <= 0.03 and x_o <= 0.1 and bt_track * 1e3 <= 10.0
     print(f"per-frame bar (best-of): {'PASS' if bt_track * 1e3 <= 10 else 'FAIL'}")
     return 0 if ok else 1

@@ -5,15 +5,18 @@ column) at 1280x1024, stripe sigma 1.5-3 px, read noise 2-3 DN plus shot noise, 
 speckle of contrast 0.05 / 0.1 / 0.2 (correlation ~1 px), two gaps without stripe. Compared in
 the same run: Weldscope's detector (``extract_stripe``, default settings), a plain grey-centroid
 baseline (``centroid_columns``) and a plain full-image Steger (``steger_full_image``).
-Also: the coordinator's laser renderer on a flat plate (surface-fixed speckle), doubled lines
-and saturation. Bars (issue 4): RMS <= 0.03 px, coverage >= 99 %, false points <= 1 %,
-<= 5 ms per 1280x1024 frame.
+Also: the coordinator's laser renderer on a flat plate (surface-fixed speckle), doubled lines,
+saturation, and a chessboard with the line across it (light-plane single images: false points at
+X-corners and printed edges). Bars (issue 4): RMS <= 0.03 px, coverage >= 99 %, false points
+<= 1 %, <= 5 ms per 1280x1024 frame with the default settings (automatic kernel width), timed as
+best-of-N wall time and best-of-N CPU time (the CPU time is less inflated by other load).
 
     python -m bench stripe [--quick] [--seed N]
 """
 from __future__ import annotations
 
 import argparse
+import time
 
 import numpy as np
 
@@ -106,26 +109,87 @@ def main(argv: list[str]) -> int:
     print(f"Saturated stripe (peak 2x full scale): {100 * np.mean((p.flags & FLAG_SATURATED) > 0):.1f} % flagged "
           f"saturated, RMS {rs[0]:.4f} px, coverage {100 * rs[1]:.1f} %")
 
+    # ------------------------------------------------------------ board + line in one image
+    board_rows = []
+    if not args.quick:
+        try:
+            board_rows = _board_rows()
+        except Exception as exc:  # noqa: BLE001 - the scene belongs to the simulator; report, do not fail
+            print(f"(board check skipped: {exc})")
+    if board_rows:
+        print("\nChessboard + laser line in one image (scene light-plane, seed 0, 4 poses; laser-off images of the "
+              "same poses), points against the exact projected line:")
+        print(table(board_rows, ("method", "unflagged_pts", "false_>1px", "false_%", "points_on_laser_off_images")))
+
     # ------------------------------------------------------------ speed
     st = synthetic_stripe(rng=rng, sigma_px=2.0, read_noise_dn=2.5, speckle=0.1, amplitude_dn=200.0)
     img = st.image
-    t_ours = best_time(lambda: extract_stripe(img), 30)
-    t_ours_fixed = best_time(lambda: extract_stripe(img, StripeParams(sigma_px=2.0)), 30)
-    t_cen = best_time(lambda: centroid_columns(img), 30)
-    t_full = best_time(lambda: steger_full_image(img), 3)
-    print("\nTime per 1280x1024 uint8 frame (best of N; the machine is shared, so worst-case load inflates these):")
-    print(table([("ours (auto sigma)", 1e3 * t_ours, t_ours / t_cen, t_full / t_ours),
-                 ("ours (sigma 2 px)", 1e3 * t_ours_fixed, t_ours_fixed / t_cen, t_full / t_ours_fixed),
-                 ("grey centroid", 1e3 * t_cen, 1.0, t_full / t_cen),
-                 ("full-image Steger", 1e3 * t_full, t_full / t_cen, 1.0)],
-                ("method", "ms", "x centroid", "full Steger / this")))
+    n_rep = 30
+    t_ours, c_ours = best_time(lambda: extract_stripe(img), n_rep), best_cpu(lambda: extract_stripe(img), n_rep)
+    p2 = StripeParams(sigma_px=2.0)
+    t_fix, c_fix = best_time(lambda: extract_stripe(img, p2), n_rep), best_cpu(lambda: extract_stripe(img, p2), n_rep)
+    t_cen, c_cen = best_time(lambda: centroid_columns(img), n_rep), best_cpu(lambda: centroid_columns(img), n_rep)
+    t_full, c_full = best_time(lambda: steger_full_image(img), 3), best_cpu(lambda: steger_full_image(img), 3)
+    print(f"\nTime per 1280x1024 uint8 frame: best of {n_rep} wall and best of {n_rep} CPU (process time, all threads); "
+          "the machine is shared and loaded, so wall times are inflated and noisy:")
+    print(table([("ours, default (auto sigma)", 1e3 * t_ours, 1e3 * c_ours, t_ours / t_cen, t_full / t_ours),
+                 ("ours, sigma 2 px", 1e3 * t_fix, 1e3 * c_fix, t_fix / t_cen, t_full / t_fix),
+                 ("grey centroid", 1e3 * t_cen, 1e3 * c_cen, 1.0, t_full / t_cen),
+                 ("full-image Steger", 1e3 * t_full, 1e3 * c_full, t_full / t_cen, 1.0)],
+                ("method", "wall_ms", "cpu_ms", "x centroid", "full Steger / this")))
 
     ok = worst["rms"] <= BAR_RMS_PX and worst["cov"] >= BAR_COVERAGE and worst["false"] <= BAR_FALSE
     print(f"\nBars at speckle 0.05: worst RMS {worst['rms']:.4f} px (bar {BAR_RMS_PX}), worst coverage "
           f"{100 * worst['cov']:.2f} % (bar {100 * BAR_COVERAGE:.0f}), worst false {100 * worst['false']:.2f} % "
-          f"(bar {100 * BAR_FALSE:.0f}) -> {'PASS' if ok else 'FAIL'}; time {1e3 * t_ours:.2f} ms (bar {BAR_MS}) -> "
-          f"{'PASS' if 1e3 * t_ours <= BAR_MS else 'FAIL (under load?)'}")
+          f"(bar {100 * BAR_FALSE:.0f}) -> {'PASS' if ok else 'FAIL'}; default settings: time {1e3 * t_ours:.2f} ms wall, "
+          f"{1e3 * c_ours:.2f} ms CPU (bar {BAR_MS}) -> "
+          f"{'PASS' if 1e3 * t_ours <= BAR_MS else ('FAIL on wall time (CPU within the bar: load?)' if 1e3 * c_ours <= BAR_MS else 'FAIL')}")
     return 0
+
+
+def best_cpu(fn, repeat: int = 5) -> float:
+    """Best CPU (process) time in seconds of ``repeat`` calls: less disturbed by other processes'
+    load than wall time (it counts this process's threads only)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t)
+    return best
+
+
+def _board_rows() -> list[tuple]:
+    """Single images of a chessboard with the laser line across it (the light-plane calibration's
+    single-image layout): unflagged points more than 1 px from the exact line, for ours and the
+    two baselines; and the points each finds on the laser-off images (X-corners, edges)."""
+    from scipy.spatial import cKDTree
+
+    from core.laser.plane import calibration_stripe_params
+    from core.sim.laser_scenes import LightPlaneScene
+
+    sc = LightPlaneScene(n_poses=4, seed=0)
+    n, d = sc.light_plane
+    stats = {m: [0, 0, 0] for m in ("ours", "grey centroid", "full-image Steger")}
+    for k in range(4):
+        off, on, t = sc.render_pair(k)
+        T = np.array(t["T_cam_board"])
+        m = T[:3, 2]
+        dirn = np.cross(n, m)
+        dirn /= np.linalg.norm(dirn)
+        p0 = np.linalg.lstsq(np.vstack([n, m]), np.array([d, float(m @ T[:3, 3])]), rcond=None)[0]
+        p0 = p0 + float((T[:3, 3] - p0) @ dirn) * dirn
+        line = sc.camera.project(p0 + np.linspace(-40, 40, 20001)[:, None] * dirn)
+        tree = cKDTree(line)
+        params = calibration_stripe_params()
+        for name, fn in (("ours", lambda im: extract_stripe(im, params)), ("grey centroid", centroid_columns),
+                         ("full-image Steger", steger_full_image)):
+            p = fn(on)
+            dist, _ = tree.query(p.uv)
+            ok = p.flags == 0
+            stats[name][0] += int(ok.sum())
+            stats[name][1] += int((ok & (dist > 1.0)).sum())
+            stats[name][2] += len(fn(off))
+    return [(name, a, b, 100.0 * b / max(a, 1), c) for name, (a, b, c) in stats.items()]
 
 
 def _renderer_rows() -> list[tuple]:

@@ -21,8 +21,41 @@ from core.io.atomic import write_bytes_atomic, write_text_atomic
 
 PAGES_MM = {"A4": (210.0, 297.0), "A3": (297.0, 420.0), "A2": (420.0, 594.0), "letter": (215.9, 279.4)}
 PAGE_MARGIN_MM = 6.0     # unprintable border of ordinary printers
-LABEL_MM = 16.0          # room under the pattern for the label and the scale bar
+LABEL_MM = 16.0          # least room under the pattern for the label and the scale bar
 SCALE_BAR_MM = 100.0
+FONT = "Helvetica"       # PDF standard font; the SVG asks for Helvetica/Arial (same metrics)
+LABEL_PT_MM, NOTE_PT_MM, BAR_TEXT_MM = 3.2, 2.2, 3.0   # font sizes (mm)
+BAR_TEXT = "100 mm"
+BAR_TEXT_GAP_MM = 2.0
+
+
+def text_width_mm(text: str, size_mm: float) -> float:
+    """Width (mm) of ``text`` set in Helvetica at ``size_mm`` (reportlab's font metrics)."""
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    return float(stringWidth(text, FONT, size_mm))
+
+
+def wrap_text(text: str, size_mm: float, width_mm: float) -> list[str]:
+    """Split ``text`` at spaces into lines no wider than ``width_mm`` (a single longer word
+    stays on its own line)."""
+    lines: list[str] = []
+    cur = ""
+    for word in text.split():
+        trial = f"{cur} {word}" if cur else word
+        if cur and text_width_mm(trial, size_mm) > width_mm:
+            lines.append(cur)
+            cur = word
+        else:
+            cur = trial
+    if cur:
+        lines.append(cur)
+    return lines or [""]
+
+
+def scale_bar_block_mm() -> float:
+    """Width (mm) of the scale bar with its "100 mm" label."""
+    return SCALE_BAR_MM + BAR_TEXT_GAP_MM + text_width_mm(BAR_TEXT, BAR_TEXT_MM)
 
 
 @dataclass
@@ -82,12 +115,31 @@ def _marker_prims(spec: TargetSpec, ox: float, oy: float) -> list[Prim]:
     return prims
 
 
+def _label_lines(spec: TargetSpec, width_mm: float) -> tuple[list[str], list[str]]:
+    extra = (spec.description + " - " if spec.description else "") + \
+        "print at 100 % (no 'fit to page'); the bar below must measure 100 mm"
+    return wrap_text(spec.label(), LABEL_PT_MM, width_mm), wrap_text(extra, NOTE_PT_MM, width_mm)
+
+
+def _label_height_mm(n_label: int, n_note: int) -> float:
+    """Height of the label block under the sheet: label lines, note lines, the scale bar."""
+    return max(LABEL_MM, 4.5 + 3.6 * (n_label - 1) + 3.6 + 2.8 * (n_note - 1) + 4.9 + 1.5)
+
+
 def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[tuple[float, float], list[Prim]]:
-    """Page size (w, h) mm and the primitives of the printable target."""
+    """Page size (w, h) mm and the primitives of the printable target.
+
+    Everything (sheet, axes, label, note, scale bar and its "100 mm") lies inside the page
+    less ``PAGE_MARGIN_MM``: ``auto`` makes the page just wide enough for the wider of the
+    sheet and the scale bar with its label, and the text is wrapped to that width.
+    """
     sx0, sy0, sx1, sy1 = spec.sheet_extent_mm()
     sheet_w, sheet_h = sx1 - sx0, sy1 - sy0
-    need_w = max(sheet_w, SCALE_BAR_MM + 10) + 2 * PAGE_MARGIN_MM
-    need_h = sheet_h + LABEL_MM + 2 * PAGE_MARGIN_MM
+    pad = 0.25  # half the widest stroke: lines at the block's edge stay inside the margin
+    content_w = max(sheet_w, scale_bar_block_mm())
+    lab, note = _label_lines(spec, content_w)
+    need_w = content_w + 2 * (PAGE_MARGIN_MM + pad)
+    need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
     if page == "auto":
         pw, ph = need_w, need_h
     else:
@@ -105,10 +157,15 @@ def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[
             raise InputError(
                 f"The target needs {need_w:.0f} x {need_h:.0f} mm (pattern, margin, label) but the {name} page is "
                 f"{pw:.0f} x {ph:.0f} mm. Choose a larger page (--page A3), 'auto', or smaller squares/spacing.")
+        # A larger page: the text may use its whole printable width.
+        lab, note = _label_lines(spec, pw - 2 * (PAGE_MARGIN_MM + pad))
+        need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
+    text_w = max([text_width_mm(t, LABEL_PT_MM) for t in lab] + [text_width_mm(t, NOTE_PT_MM) for t in note])
+    block_w = min(max(content_w, text_w), pw - 2 * (PAGE_MARGIN_MM + pad))
     ox = (pw - sheet_w) / 2 - sx0
-    oy = PAGE_MARGIN_MM + (ph - need_h) / 2 - sy0
+    oy = PAGE_MARGIN_MM + pad + (ph - need_h) / 2 - sy0
     prims = _pattern_prims(spec, ox, oy)
-    # Thin grey frame of the sheet (cut line), board axes, label and scale bar.
+    # Thin grey frame of the sheet (pattern + white margin), board axes, label and scale bar.
     x_sheet, y_sheet = ox + sx0, oy + sy0
     prims.append(Prim("frame", (x_sheet, y_sheet, sheet_w, sheet_h), 0.7))
     ax = min(spec.pitch_mm * 1.5, spec.quiet_mm * 2, 20.0)
@@ -123,19 +180,47 @@ def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[
     prims.append(Prim("line", (axx - head / 2, oy + ax - head, axx, oy + ax, 0.3), 0.5))
     prims.append(Prim("line", (axx + head / 2, oy + ax - head, axx, oy + ax, 0.3), 0.5))
     prims.append(Prim("text", (axx - 1.0, oy + ax + 3, 2.5, "y"), 0.5))
-    ly = y_sheet + sheet_h + 4.5
-    lx = max(PAGE_MARGIN_MM, x_sheet)
-    prims.append(Prim("text", (lx, ly, 3.2, spec.label())))
-    extra = (spec.description + " - " if spec.description else "") + \
-        "print at 100 % (no 'fit to page'); the bar below must measure 100 mm"
-    prims.append(Prim("text", (lx, ly + 3.6, 2.2, extra), 0.25))
-    by = ly + 8.5
+    # The label block is centred under the sheet; the bar starts at its left edge.
+    lx = (pw - block_w) / 2
+    y = y_sheet + sheet_h + 4.5
+    for k, line in enumerate(lab):
+        if k:
+            y += 3.6
+        prims.append(Prim("text", (lx, y, LABEL_PT_MM, line)))
+    y += 3.6
+    for k, line in enumerate(note):
+        if k:
+            y += 2.8
+        prims.append(Prim("text", (lx, y, NOTE_PT_MM, line), 0.25))
+    by = y + 4.9
     prims.append(Prim("line", (lx, by, lx + SCALE_BAR_MM, by, 0.5)))
     for k in range(11):
         t = 3.0 if k % 5 == 0 else 1.8
         prims.append(Prim("line", (lx + 10 * k, by - t, lx + 10 * k, by, 0.3)))
-    prims.append(Prim("text", (lx + SCALE_BAR_MM + 2, by + 1, 3.0, "100 mm")))
+    prims.append(Prim("text", (lx + SCALE_BAR_MM + BAR_TEXT_GAP_MM, by + 1, BAR_TEXT_MM, BAR_TEXT)))
     return (pw, ph), prims
+
+
+def prim_extents_mm(prims: list[Prim]) -> tuple[float, float, float, float]:
+    """(xmin, ymin, xmax, ymax) page mm of everything drawn (text by Helvetica metrics: from
+    the baseline 0.75 x size up and 0.25 x size down; lines and frames with their stroke)."""
+    xs0, ys0, xs1, ys1 = [], [], [], []
+    for p in prims:
+        if p.kind in ("rect", "frame"):
+            x, y, w, h = p.a
+            e = 0.1 if p.kind == "frame" else 0.0
+            xs0.append(x - e), ys0.append(y - e), xs1.append(x + w + e), ys1.append(y + h + e)
+        elif p.kind == "circle":
+            cx, cy, r = p.a
+            xs0.append(cx - r), ys0.append(cy - r), xs1.append(cx + r), ys1.append(cy + r)
+        elif p.kind == "line":
+            x0, y0, x1, y1, lw = p.a
+            xs0.append(min(x0, x1) - lw / 2), ys0.append(min(y0, y1) - lw / 2)
+            xs1.append(max(x0, x1) + lw / 2), ys1.append(max(y0, y1) + lw / 2)
+        elif p.kind == "text":
+            x, y, size, text = p.a
+            xs0.append(x), ys0.append(y - 0.75 * size), xs1.append(x + text_width_mm(text, size)), ys1.append(y + 0.25 * size)
+    return min(xs0), min(ys0), max(xs1), max(ys1)
 
 
 # =========================================================================== back ends

@@ -137,7 +137,11 @@ def target_hints(files: list[Path], dets: list[Detection], spec: TargetSpec, max
             continue
     hint = ""
     for alt in _alternatives(spec):
-        hits = [name for name, img in images if detect_target(img, alt, fast=True).found]
+        hits = []
+        for name, img in images:  # stop at the first image without it
+            if not detect_target(img, alt, fast=True).found:
+                break
+            hits.append(name)
         if images and len(hits) == len(images):
             if alt.kind != spec.kind:
                 hint = (f"{'An' if alt.label()[0] in 'aeiou' else 'A'} {alt.label()} is in view of {', '.join(hits)}: use --pattern {alt.kind} "

@@ -111,7 +111,7 @@ def read_image(path: str | Path, what: str) -> np.ndarray:
         reason = _decoder_reason(captured)
         size = path.stat().st_size
         detail = (f" (the decoder says: {reason}; the file is damaged or truncated)" if reason
-                  else " (empty file)" if size == 0 else "")
+                  else " (empty file)" if size == 0 else " (the file is damaged, truncated or not an image)")
         raise InputError(f"The {what} {path} cannot be read as an image{detail}. PNG, JPEG, TIFF or BMP expected; "
                          "export the image again.")
     if img.ndim == 3 and img.shape[2] == 4:

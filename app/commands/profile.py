@@ -52,9 +52,9 @@ def _handler(args: argparse.Namespace) -> int:
         h, w = img.shape[:2]
         cam.check_size((w, h), what=f"image {path}")
         st = extract_stripe(img, params)
-        if params.orientation != "auto" and len(st):
+        if params.orientation != "auto":
             other = extract_stripe(img, replace(params, orientation="auto"))
-            if other.orientation != st.orientation:
+            if other.orientation != st.orientation and len(other) > len(st):
                 print(f"weldscope profile: warning: {path}: the line runs {other.orientation}ly in this image "
                       f"({len(other)} points that way, {len(st)} {st.orientation}); --orientation {params.orientation} "
                       "reads it across the line. Use --orientation auto.", file=sys.stderr)

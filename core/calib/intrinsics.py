@@ -464,7 +464,10 @@ def _distortion_folds(camera: CameraModel) -> bool:
     """True when the radial distortion mapping r -> r_d is not increasing somewhere inside the
     image (the model would fold the image over itself: a fit gone wrong)."""
     w, h = camera.size
-    K, d = camera.K, np.resize(np.asarray(camera.dist, float), 8)
+    K = camera.K
+    d = np.zeros(8)
+    dd = np.asarray(camera.dist, float).ravel()[:8]
+    d[:len(dd)] = dd
     corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], float)
     rmax = float(np.max(np.hypot((corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1])))
     if not np.isfinite(rmax) or rmax <= 0:

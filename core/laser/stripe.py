@@ -3,26 +3,33 @@
 Method (C. Steger, "An unbiased detector of curvilinear structures", PAMI 1998; paper 001 uses it
 for the weld-stripe centreline):
 
-1. **Coarse band search, per column, vectorised.** The image is averaged down by
-   ``coarse_step`` rows (``cv2.resize`` INTER_AREA) and a min-of-sides ridge response
-   ``D(r) - max(D(r - q), D(r + q))`` is formed; it is zero on flat areas *and* on step edges
-   (the squares of a chessboard) and equals the stripe contrast on a ridge. Its arg-max per
-   column is the band centre; a second maximum outside the band, with at least
-   ``doubled_ratio`` of the first one's contrast, marks a doubled line (a reflection).
+1. **Coarse band search, per column, vectorised.** The image is summed down by
+   ``coarse_step`` rows and a min-of-sides ridge response ``D(r) - max(D(r - q), D(r + q))`` is
+   formed; it is zero on flat areas *and* on step edges (the squares of a chessboard) and equals
+   the stripe contrast on a ridge. Its arg-max per column is the band centre; a second maximum
+   outside the band, with at least ``doubled_ratio`` of the first one's contrast, marks a
+   doubled line (a reflection).
 2. **1-D refinement in the band.** Only the band (a strip of rows around the coarse centre of
-   each column) is filtered with Gaussian derivative kernels along the column; a Newton step
-   on the smoothed profile gives the centre pixel, and the two extrema of the first derivative
-   give the line width.
+   each column, gathered from the padded frame through a sliding-window view: no full-frame
+   transpose or filter) is filtered with Gaussian derivative kernels along the column; a Newton
+   step on the smoothed profile gives the centre pixel, the two extrema of the first derivative
+   the line width, and the smoothed profile 2.5 widths either side the background step.
 3. **Full 2-D Hessian only at the centre pixels.** For each column a small patch is gathered
-   around the centre pixel and its three neighbours in the column; the Gaussian derivatives
+   around the centre pixel and its two neighbours in the column; the Gaussian derivatives
    (rx, ry, rxx, rxy, ryy, integrated-pixel kernels of scale ``sigma_px``) are evaluated there
-   as one matrix product. The eigenvector n of the Hessian with the most negative eigenvalue
-   lambda is the line normal; the sub-pixel centre is ``p + t n`` with
-   ``t = -(rx nx + ry ny) / lambda``, accepted when it lies inside the pixel (|t n| <= 0.5).
+   by two small stacked matrix products (across, then along the column). The eigenvector n of
+   the Hessian with the most negative eigenvalue lambda is the line normal; the sub-pixel
+   centre is ``p + t n`` with ``t = -(rx nx + ry ny) / lambda``, accepted when it lies inside the
+   pixel (|t n| <= 0.5) and the other eigenvalue is small (a line, not a saddle or a spot).
 4. In profile mode (default) the point is moved along the local line direction to the pixel
    column, giving exactly one (u = column, v) per column; with ``all_points`` every ridge pixel
    of the band(s) is reported with its raw Steger position (several per column where the line
    is steep, both lines where it is doubled).
+5. **Continuity (profile mode).** A laser line is a continuous narrow ridge across many
+   columns: points are chained with their neighbours (at most ``RUN_GAP_PX`` columns apart,
+   within ``RUN_TOL_PX`` of the line continued along its local direction) and chains shorter
+   than ``min_run_px`` columns are dropped (the X-corners of a chessboard, specks, texture).
+   Widths above ``max_width_px`` are judged on the median of neighbouring points.
 
 Per point: sub-pixel (u, v) px, peak intensity (raw DN, max of the three pixels at the centre),
 width_px and flags. ``width_px`` is the Gaussian sigma of the stripe across the line (px) with
@@ -30,12 +37,16 @@ the detector's own smoothing removed: ``sqrt(S^2 - sigma^2)``, S from the distan
 the gradient extrema (2 S for a Gaussian profile). Flags: ``FLAG_SATURATED`` (a centre pixel at
 the saturation level: the centre of a clipped stripe is less certain), ``FLAG_WEAK`` (smoothed
 ridge contrast below ``weak_contrast_dn``), ``FLAG_DOUBLED`` (a second line in the same column:
-a reflection; which one is true cannot be told from the image alone).
+a reflection; which one is true cannot be told from the image alone), ``FLAG_EDGE`` (the
+background differs across the line by more than ``edge_ratio`` of its contrast: the line lies
+on a printed edge or a shadow border, which pulls its intensity centre by up to pixels).
 
-Thresholds are in 8-bit DN and scaled by ``(max count) / 255`` for 10..16-bit images.
+Thresholds are in 8-bit DN and scaled by ``full scale / 255``, the full scale of uint16 frames
+being the smallest of 10/12/14/16 bits that holds the frame's maximum.
 Orientation "horizontal" means the stripe runs across the image (one point per column, the
 profile-sensor layout); "vertical" processes the transposed image (one point per row);
-"auto" picks the one whose coarse search finds the stripe in more columns/rows.
+"auto" picks the direction in which continuous coarse runs cover more pixels (per column for a
+line within 45 deg of the rows, whatever the image's aspect ratio).
 Colour images: ``channel`` "auto" uses the colour excess ``c - mean(other two)`` of the
 dominant laser colour when there is one (it removes grey texture such as a chessboard), else
 the grey image. Image coordinates: (u, v) = (column, row), origin at the top-left pixel centre.
@@ -314,6 +325,7 @@ def _coarse(img: np.ndarray, params: StripeParams, mask: np.ndarray | None, seco
             md = md | mask[k: Hd * f: f]
         R[~md] = 0
     Rt = cv2.transpose(R) if R.dtype != np.int32 else np.ascontiguousarray(R.T)  # (W, Hd)
+    Rt = Rt.astype(np.int32, copy=False)  # numpy's arg-max is ~2.5x faster on int32 than on int16
     p1 = np.argmax(Rt, axis=1)
     cols = np.arange(W)
     c1 = Rt[cols, p1].astype(np.float32) / f

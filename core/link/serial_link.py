@@ -433,7 +433,7 @@ class SerialLink:
                 s.holds += 1
             elif kind == "heartbeat":
                 s.heartbeats += 1
-            if lat is not None and kind in ("valid", "clamped", "hold"):
+            if lat is not None and kind in ("valid", "clamped", "hold", "stale"):
                 self._lat.append(lat)
             self._sent_times.append(t_done)
         self._emit("sent", {"seq": f.seq, "type": f.type, "kind": kind, "flags": f.flags, "dy_um": f.dy_um,

@@ -125,6 +125,32 @@ def _perimeter(mask: np.ndarray) -> np.ndarray:
     return np.column_stack([u.astype(np.float64), v.astype(np.float64)])
 
 
+def _quadratic_lsq(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Least-squares [c0, c1, c2] of v = c0 + c1 x + c2 x^2, from the normal equations of the
+    scaled abscissa (x / its RMS: well conditioned) solved by Cramer's rule.
+
+    Deliberately free of LAPACK/BLAS: ``np.linalg.lstsq`` wakes OpenBLAS's worker threads, which
+    then spin for milliseconds after every call - on a loaded 2-core machine that cost 3.5 ms
+    of CPU and 5 ms of wall time per frame (measured), for a 3-unknown problem."""
+    s = float(np.sqrt(np.mean(x * x))) or 1.0
+    t = x / s
+    t2 = t * t
+    n, S1, S2, S3, S4 = float(len(t)), float(t.sum()), float(t2.sum()), float((t2 * t).sum()), float((t2 * t2).sum())
+    T0, T1, T2 = float(v.sum()), float((v * t).sum()), float((v * t2).sum())
+    M = ((n, S1, S2), (S1, S2, S3), (S2, S3, S4))
+
+    def det(m) -> float:
+        return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+
+    D = det(M)
+    if abs(D) < 1e-12 * max(1.0, n) ** 3:
+        return np.array([float(v.mean()), 0.0, 0.0])
+    rhs = (T0, T1, T2)
+    c = [det(tuple(tuple(rhs[r] if k == j else M[r][k] for k in range(3)) for r in range(3))) / D for j in range(3)]
+    return np.array([c[0], c[1] / s, c[2] / (s * s)])
+
+
 def fit_parabola(points: np.ndarray, reject_sigma: float = 3.0) -> tuple[np.ndarray, float, np.ndarray]:
     """Least-squares v = a0 + a1 u + a2 u^2 (Eq. 2-5) with one 3-sigma rejection pass.
 
@@ -134,8 +160,7 @@ def fit_parabola(points: np.ndarray, reject_sigma: float = 3.0) -> tuple[np.ndar
     uc = u.mean()
     keep = np.ones(len(u), bool)
     for _ in range(2):
-        A = np.column_stack([np.ones(keep.sum()), u[keep] - uc, (u[keep] - uc) ** 2])
-        c, *_ = np.linalg.lstsq(A, v[keep], rcond=None)
+        c = _quadratic_lsq(u[keep] - uc, v[keep])
         res = v - (c[0] + c[1] * (u - uc) + c[2] * (u - uc) ** 2)
         s = 1.4826 * np.median(np.abs(res[keep])) + 1e-6
         new_keep = np.abs(res) <= max(reject_sigma * s, 0.75)

@@ -184,7 +184,8 @@ class DeviationFilter:
                 zs = np.array([z for _, z in self.rejected])
                 if np.ptp(zs) <= 2 * p.gate_mm:  # the seam really moved: restart on the new values
                     ts = np.array([t for t, _ in self.rejected])
-                    slope = float(np.polyfit(ts, zs, 1)[0]) if np.ptp(ts) > 0 else 0.0
+                    dt_ = ts - ts.mean()  # line slope in closed form (no LAPACK call per frame)
+                    slope = float((dt_ * (zs - zs.mean())).sum() / (dt_ * dt_).sum()) if np.ptp(ts) > 0 else 0.0
                     self._start(t_s, z_mm, slope)
                     self.confirmed = p.confirm_frames
                     return FilterOutput(True, True, z_mm, "re-acquired")

@@ -80,6 +80,16 @@ def three_point_curvature(points: np.ndarray, n: int = 3) -> np.ndarray:
     return k
 
 
+def _line_lsq(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares (intercept at x = 0, slope) of y = c0 + c1 x, in closed form (no LAPACK /
+    BLAS call: see ``core.seam.arc._quadratic_lsq`` for why)."""
+    xm, ym = float(x.mean()), float(y.mean())
+    dx = x - xm
+    sxx = float((dx * dx).sum())
+    c1 = float((dx * (y - ym)).sum()) / sxx if sxx > 0 else 0.0
+    return ym - c1 * xm, c1
+
+
 def _ordered_edge(mask: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Boundary of ``mask`` traced in order, restricted to Canny edge pixels, as one open
     curve (the longest run of consecutive edge pixels on the closed boundary)."""
@@ -181,15 +191,14 @@ def seam_point(gray: np.ndarray, roi2: Rect, n: int = 3, margin_px: int = 16, bl
     ok_rows = good & (widths >= 1)
     if ok_rows.sum() >= 8:
         uc = (wts[ok_rows] * cols).sum(axis=1) / s[ok_rows]
-        vr = rows[ok_rows].astype(np.float64)
-        A = np.column_stack([np.ones_like(vr), vr - tv])
-        coef, *_ = np.linalg.lstsq(A, uc, rcond=None)
-        res = uc - A @ coef
+        dv = rows[ok_rows].astype(np.float64) - tv
+        coef = _line_lsq(dv, uc)
+        res = uc - (coef[0] + coef[1] * dv)
         mad = 1.4826 * np.median(np.abs(res)) + 1e-6
         keep = np.abs(res) < max(3 * mad, 0.5)
         if keep.sum() >= 6:
-            coef, *_ = np.linalg.lstsq(A[keep], uc[keep], rcond=None)
-            res = uc[keep] - A[keep] @ coef
+            coef = _line_lsq(dv[keep], uc[keep])
+            res = uc[keep] - (coef[0] + coef[1] * dv[keep])
         u_ref = float(coef[0])
         rms = float(np.sqrt(np.mean(res ** 2)))
         gap = float(np.median(widths[ok_rows]))

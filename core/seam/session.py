@@ -7,14 +7,16 @@ sends from its own thread.
 
 Capture time (``CaptureClock``): for a source on a live clock (a camera, a real-time simulator
 or replay) the frame's own ``t_s`` is mapped onto ``time.perf_counter`` by the tightest offset
-seen so far (a frame cannot be read before it was captured), so time the frame spent in the
-driver, in rendering or waiting behind a slow pipeline counts in the stale check and in the
-latency; a constant delay (the same for every frame) cannot be seen this way. A source that is
-not real-time (``realtime=False``: frames as fast as they can be made, ``t_s`` is simulated
-time) is stamped when it is read. A jump of the apparent delay by more than ``resync_s``
-(0.45 s) is taken as the source's clock re-anchoring (real-time replays and the simulator do
-so after falling 0.5 s behind): that frame keeps the old mapping (it goes out as stale) and the
-mapping restarts on it (counted in ``clock_resyncs``). Recording runs in a third thread behind a bounded queue: frames it cannot keep up
+seen so far (a frame cannot be read before it was captured), so the time a frame spent in the
+driver, in transfer or waiting behind a slow pipeline counts in the stale check and in the
+latency; a constant delay (the same for every frame) cannot be seen this way. A source that
+makes its frames when asked (the simulator and replays, which have a ``realtime`` attribute)
+cannot have captured a frame before ``read()`` was called, so its capture time is at least
+that call (its rendering counts, a backlog behind a slow consumer does not: a camera would have
+dropped those frames). A source that is not real-time (``realtime=False``: frames as fast as
+they can be made, ``t_s`` is simulated time) is stamped when it is read. A jump of the apparent
+delay by more than ``resync_s`` (0.45 s) is taken as the source's clock re-anchoring: that frame
+keeps the old mapping (it goes out as stale) and the mapping restarts on it (``clock_resyncs``). Recording runs in a third thread behind a bounded queue: frames it cannot keep up
 with are dropped from the recording (counted), never from tracking; results and every frame
 sent on the link are always recorded (they are small).
 
@@ -90,16 +92,18 @@ class _Recorder:
 class CaptureClock:
     """Maps a source's frame times ``t_s`` (s since its stream start) to ``time.perf_counter``.
 
-    ``capture(t_s, t_read)``: the frame's capture time on the perf_counter clock, never after
-    ``t_read`` (when the frame was read). See the module docstring."""
+    ``capture(t_s, t_read, t_call)``: the frame's capture time on the perf_counter clock, never
+    after ``t_read`` (when ``read()`` returned) and, for an on-demand source, never before
+    ``t_call`` (when ``read()`` was called). See the module docstring."""
 
-    def __init__(self, live: bool = True, resync_s: float = 0.45) -> None:
+    def __init__(self, live: bool = True, on_demand: bool = False, resync_s: float = 0.45) -> None:
         self.live = live
+        self.on_demand = on_demand
         self.resync_s = resync_s
         self.offset: float | None = None
         self.resyncs = 0
 
-    def capture(self, t_s: float | None, t_read: float) -> float:
+    def capture(self, t_s: float | None, t_read: float, t_call: float | None = None) -> float:
         if not self.live or t_s is None or not np.isfinite(t_s):
             return t_read
         d = t_read - float(t_s)
@@ -110,6 +114,8 @@ class CaptureClock:
         if d - self.offset > self.resync_s:
             self.offset = d  # the source's clock jumped: this frame stays late, the next ones map anew
             self.resyncs += 1
+        if self.on_demand and t_call is not None:
+            t_cap = max(t_cap, min(t_call, t_read))
         return t_cap
 
 
@@ -194,7 +200,7 @@ class TrackingSession:
         self._errors: list[float] = []
         self._delays: list[float] = []
         self._reasons: dict[str, int] = {}
-        self.clock = CaptureClock(live=bool(getattr(source, "realtime", True)))
+        self.clock = CaptureClock(live=bool(getattr(source, "realtime", True)), on_demand=hasattr(source, "realtime"))
         self.processed = self.valid = self.held = 0
         self.summary: SessionSummary | None = None
         self.setup_ms: float | None = None
@@ -277,6 +283,7 @@ class TrackingSession:
             # the ROIs given must fit the image; one-time set-up (ROI1, search band) before the
             # clock runs: not a per-frame cost (a frame where it fails - the arc not lit yet - is
             # held and the set-up is tried again on the next)
+            pending_call = time.perf_counter()
             pending = self.source.read()
             pending_t = time.perf_counter()
             if pending is not None:
@@ -299,13 +306,14 @@ class TrackingSession:
                         time.sleep(next_t - now)
                     next_t = max(next_t + period, time.perf_counter() - period)
                 if pending is not None:
-                    frame, pending, t_read = pending, None, pending_t
+                    frame, pending, t_read, t_call = pending, None, pending_t, pending_call
                 else:
+                    t_call = time.perf_counter()
                     frame = self.source.read()
                     t_read = time.perf_counter()
                 if frame is None:
                     break
-                t_cap = self.clock.capture(frame.t_s, t_read)
+                t_cap = self.clock.capture(frame.t_s, t_read, t_call)
                 self._delays.append((t_read - t_cap) * 1e3)
                 res = self.pipeline.process(frame, keep_stages=self._want_stages(i))
                 if link is not None:

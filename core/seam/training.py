@@ -148,12 +148,30 @@ def simulated_windows(n_frames: int = 100, n_pos: int = 11, n_neg: int = 12, see
     return WindowSet.concat(sets), settings
 
 
+def _one_blas_thread():
+    """Context: BLAS on one thread. The solver's matrix-vector products are too small for
+    OpenBLAS's threads, which on a loaded 2-core machine spin and wait instead (the training
+    test took 21 s of wall and 9 s of CPU time with them, 0.9 s and 0.4 s without)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional: slower, same result
+        from contextlib import nullcontext
+
+        return nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def train_linear_svm(X: np.ndarray, y: np.ndarray, lam: float = 1e-3, max_iter: int = 400) -> tuple[np.ndarray, float]:
     """L2-regularised squared-hinge linear SVM (classes balanced) by L-BFGS.
 
     Minimises 0.5 lam |w|^2 + sum_i c_i max(0, 1 - y_i (w.x_i + b))^2 / sum_i c_i.
-    Returns (w, b).
+    Returns (w, b). BLAS runs on one thread meanwhile (``_one_blas_thread``).
     """
+    with _one_blas_thread():
+        return _train_linear_svm(X, y, lam, max_iter)
+
+
+def _train_linear_svm(X: np.ndarray, y: np.ndarray, lam: float, max_iter: int) -> tuple[np.ndarray, float]:
     X = np.asarray(X, np.float64)
     y = np.asarray(y, np.float64)
     n, d = X.shape

@@ -218,12 +218,11 @@ def geometry_warnings(cal, name: str = "the calibration", tol: float = PITCH_TOL
     if not (distorted and _differ(k, 1.0, tol)):
         return [], figures
     pitch = float(cal.pitch_mm)
-    return [f"{name} is geometrically inconsistent: with its dot pitch of {pitch:g} mm and its stage positions the "
-            f"cameras would need non-square, skewed pixels (fx/fy {1 + shapes[0][0]:.3f} / {1 + shapes[1][0]:.3f}, "
-            f"skew {shapes[0][1]:+.3f} / {shapes[1][1]:+.3f}; real cameras: 1.000, 0.000). Its dots fit a pitch of "
-            f"{k * pitch:.2f} mm (or stage steps {1 / k:.3g} times those entered): lengths and the depth are then "
-            f"wrong by x{1 / k:.3g}. Recalibrate with the printed target's pitch (weldscope calibrate preset-stereo "
-            "--pitch-mm) and the true stage positions."], figures
+    return [f"{name} is geometrically inconsistent: with its {pitch:g} mm dot pitch and its stage positions the "
+            f"cameras would need skewed, non-square pixels (fx/fy {1 + shapes[0][0]:.3f} / {1 + shapes[1][0]:.3f}, skew "
+            f"{shapes[0][1]:+.3f} / {shapes[1][1]:+.3f}; real cameras 1.000, 0.000). Its dots fit a pitch of "
+            f"{k * pitch:.2f} mm (or stage steps x{1 / k:.3g}): lengths and the depth are off by x{1 / k:.3g}. "
+            "Recalibrate with the target's true pitch (--pitch-mm) and stage positions."], figures
 
 
 def calibration_warnings(cal, name: str = "the calibration") -> list[str]:

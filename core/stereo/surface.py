@@ -132,7 +132,8 @@ class Neighbourhoods:
     Only the points inside the tricube window get a weight: the window is the larger of
     ``window`` and the distance to the k-th neighbour, so k = ``min_points`` neighbours are
     all that is needed unless a window holds more; for those queries (dense clouds) the search
-    is repeated with ``dense_factor`` x k neighbours. Padding: distance inf, index 0 (weight 0).
+    is repeated with ``dense_factor`` times more neighbours until it covers the window, so every
+    point inside counts. Padding: distance inf, index 0 (weight 0).
     """
 
     dist: np.ndarray
@@ -150,15 +151,19 @@ class Neighbourhoods:
         dist = np.asarray(dist, float).reshape(len(q), -1)
         idx = np.asarray(idx).reshape(len(q), -1)
         dense = np.flatnonzero(dist[:, -1] < window) if window > 0 and k < n_points else np.zeros(0, int)
-        if len(dense):
-            k2 = int(min(n_points, dense_factor * k))
+        k2 = k
+        while len(dense) and k2 < n_points:
+            # windows holding more than k2 points: search again, wider, until each window is
+            # covered (the last neighbour lies outside it) or every point is in
+            k2 = int(min(n_points, dense_factor * k2))
             d2, i2 = tree.query(q[dense], k=k2)
             d2, i2 = np.asarray(d2, float).reshape(len(dense), -1), np.asarray(i2).reshape(len(dense), -1)
             D = np.full((len(q), k2), np.inf)
             I = np.zeros((len(q), k2), idx.dtype)
-            D[:, :k], I[:, :k] = dist, idx
+            D[:, :dist.shape[1]], I[:, :dist.shape[1]] = dist, idx
             D[dense], I[dense] = d2, i2
             dist, idx = D, I
+            dense = dense[d2[:, -1] < window]
         return cls(dist, np.where(np.isfinite(dist), idx, 0))
 
 

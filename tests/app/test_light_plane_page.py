@@ -142,9 +142,7 @@ def test_preview_before_the_first_capture_and_disabled_save_look(qtbot, page):
     text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
     assert text and "ready to capture" in text[0]
     assert page.image_view.image_size() == page.camera.size
-    # the overlay's line points lie on the simulator's exact line of this pose
-    from core.laser.plane import points_on_board
-
+    # the overlay's line points lie on the simulator's exact light plane
     obs = page._preview_result["result"][0]
     n_true, d_true = page.scene.light_plane
     assert np.abs(obs.points_cam @ n_true - d_true).max() < 0.05
@@ -162,7 +160,6 @@ def test_preview_before_the_first_capture_and_disabled_save_look(qtbot, page):
     # capturing takes the previewed pose (no second computation)
     _capture(qtbot, page, 1)
     assert page.observations[0].n_points == obs.n_points
-    del points_on_board
 
 
 def test_live_source_preview(qtbot, page, env):

@@ -122,3 +122,52 @@ def test_target_command(tmp_path, capsys):
     rc = main(["target", "chessboard", "--cols", "9", "--rows", "6", "--square-mm", "40", "--page", "A4", "--out", str(tmp_path / "x.pdf")])
     assert rc == 2 and "larger page" in capsys.readouterr().err
     assert main(["target", "list"]) == 0 and "chessboard_6x8_40mm" in capsys.readouterr().out
+
+
+def test_wrong_board_size_is_refused_and_keeps_the_file(real_data, tmp_path, capsys):
+    """QA issue 3 (1b): a 4 x 7 sub-grid of the real 6 x 8 board gave fx 19222 (real ~520),
+    RMS 2.86 px, exit 0 and replaced good.json. Now: exit 2, named problems, the right size
+    suggested, the file untouched; --force saves it and records the problems."""
+    out = tmp_path / "good.json"
+    out.write_text('{"previous": "calibration"}\n')
+    before = out.read_bytes()
+    args = ["calibrate", "camera", "--images", str(real_data / "laser_on_chessboard"), "--pattern", "chessboard",
+            "--cols", "4", "--rows", "7", "--square-mm", "40", "--out", str(out)]
+    rc = main(args)
+    cap = capsys.readouterr()
+    assert rc == 2 and out.read_bytes() == before
+    assert "does not look right" in cap.err and "RMS reprojection error" in cap.err
+    assert "--cols 6 --rows 8" in cap.err and "is unchanged" in cap.err and "--force" in cap.err
+    assert "NOT PLAUSIBLE" in cap.out and "wrote" not in cap.out
+    assert main(args + ["--force"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["forced"] is True and doc["problems"]
+    # the source repository's own fx for this camera is 514.41: the refused solve was far off
+    assert abs(doc["camera_matrix"][0][0] - 514.41) / 514.41 > 0.5
+
+
+def test_unreadable_file_listed_once_and_verify_skips_it(sim_folder, tmp_path, capsys):
+    """QA issue 3 (4, 7): the unreadable file was listed twice in the summary; --verify with
+    --skip-unreadable stopped at it; --verify with the wrong board size named no file."""
+    folder, cam = sim_folder
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for p in sorted(folder.iterdir())[:5]:
+        (broken / p.name).write_bytes(p.read_bytes())
+    (broken / "view_99.png").write_bytes(b"not a png at all")
+    base = ["calibrate", "camera", "--images", str(broken), "--skip-unreadable"]
+    board = ["--pattern", "chessboard", "--cols", "9", "--rows", "6", "--square-mm", "20"]
+    assert main(base + board + ["--no-holdout"]) == 0
+    text = capsys.readouterr().out
+    listed = [line for line in text.splitlines() if "view_99.png" in line]
+    assert len(listed) == 1 and "not a readable image" in listed[0]
+    # verify against the simulator's true camera (no solve): the unreadable file is skipped
+    truth = tmp_path / "truth.json"
+    truth.write_text(json.dumps({"schema_version": 1, "kind": "camera_intrinsics", **cam.to_dict(), "rms_px": 0.0}))
+    assert main(base + board + ["--verify", str(truth), "--json"]) == 0
+    ver = json.loads(capsys.readouterr().out)
+    assert ver["views_failed"] == 1 and "view_99.png" in ver["failed"] and ver["rms_px"] < 0.1
+    rc = main(base + ["--pattern", "chessboard", "--cols", "10", "--rows", "7", "--square-mm", "20",
+                      "--verify", str(truth)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "view_00.png" in err and "--cols 9 --rows 6" in err and "view_99.png" in err

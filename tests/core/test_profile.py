@@ -128,3 +128,29 @@ def test_profile_cli_rejects_a_plane_of_another_camera(concave, tmp_path, capsys
     plane_ok = _plane_json(tmp_path / "plane_ok.json", _true_plane(sc), sc.camera)
     assert main(["profile", "--camera", str(cam_json), "--plane", str(plane_ok), str(small), "--out", str(out)]) == 2
     assert "640x512" in capsys.readouterr().err and out.read_text() == "keep me\n"
+
+
+def test_profile_cli_reads_a_vertical_line_per_row(concave, tmp_path, capsys):
+    """A line running down the image (the real photos' layout): the default (automatic
+    orientation) gives one point per row on the line; forcing horizontal warns."""
+    from core.sim.laser_scenes import synthetic_stripe
+
+    sc, _frames = concave
+    rng = np.random.default_rng(21)
+    st = synthetic_stripe(width=1024, height=1280, rng=rng, sigma_px=2.0, read_noise_dn=2.0, speckle=0.05,
+                          amplitude_dn=150.0, centre=lambda r: 600.0 + 0.05 * r)
+    img = tmp_path / "vertical.png"
+    cv2.imwrite(str(img), np.ascontiguousarray(st.image.T))  # 1280 x 1024, column u = 600 + 0.05 v
+    cam_json = _camera_json(tmp_path / "camera.json", sc.camera)
+    plane_json = _plane_json(tmp_path / "plane.json", _true_plane(sc), sc.camera)
+    out = tmp_path / "points.csv"
+    assert main(["profile", "--camera", str(cam_json), "--plane", str(plane_json), str(img), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
+    assert len(uv) > 0.98 * 1024 and np.allclose(uv[:, 1], np.rint(uv[:, 1]))  # one point per row
+    err = uv[:, 0] - st.v_true[np.rint(uv[:, 1]).astype(int)]
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    capsys.readouterr()
+    assert main(["profile", "--camera", str(cam_json), "--plane", str(plane_json), str(img), "--out", str(out),
+                 "--orientation", "horizontal"]) in (0, 2)
+    assert "runs vertically" in capsys.readouterr().err

@@ -94,6 +94,44 @@ def test_cli_seam_json(tmp_path, capsys):
         assert f["deviation_mm"] == pytest.approx(t, abs=0.05)
         assert 0.5 <= f["confidence"] <= 1.0 and f["arc_u_px"] and f["seam_u_px"]
     assert main(["seam", str(tmp_path / "nope.png"), "--json"]) == 2
+    capsys.readouterr()
+    # QA: a black image printed no JSON (rc 2); every image gets an entry, a hold with its reason
+    black = tmp_path / "black.png"
+    cv2.imwrite(str(black), np.zeros((1024, 1280), np.uint8))
+    assert main(["seam", str(black), "--json"]) == 0
+    f = json.loads(capsys.readouterr().out)["frames"]
+    assert len(f) == 1 and f[0]["valid"] is False and f[0]["deviation_mm"] is None and "arc" in f[0]["reason"]
+    # a missing file among good ones: all printed, the missing one with its error, exit code 2
+    assert main(["seam", paths[0], str(tmp_path / "nope.png"), str(black), "--json"]) == 2
+    out = capsys.readouterr()
+    f = json.loads(out.out)["frames"]
+    assert [x["image"] for x in f] == [paths[0], str(tmp_path / "nope.png"), str(black)]
+    assert f[0]["valid"] and "does not exist" in f[1]["error"] and not f[2]["valid"]
+    assert "does not exist" in out.err
+    # QA: an arc ROI outside the image crashed in bilateralFilter; it is an error naming both
+    assert main(["seam", paths[0], "--arc-roi", "5000,5000,100,100", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "5000,5000,100,100" in err and "1280 x 1024" in err and "Traceback" not in err
+
+
+def test_cli_track_rejects_rois_outside_the_image(tmp_path, capsys):
+    from app.cli import main
+
+    rc = main(["track", "--source", "sim", "--port", str(tmp_path / "no-port"), "--frames", "5",
+               "--arc-roi", "5000,5000,100,100"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "5000,5000,100,100" in err and "1280 x 1024" in err
+
+
+def test_track_reports_link_events_for_the_technician():
+    from app.commands.track import _event_message
+
+    m = _event_message("controller_silent", {"port": "/dev/ttyS1", "silent_ms": 412.0, "last_ack_seq": 95})
+    assert "not answering" in m and "412 ms" in m and "95" in m
+    m = _event_message("controller_answering", {"port": "/dev/ttyS1", "silent_ms": 5400.0, "unacknowledged": 78})
+    assert "answering again after 5.4 s" in m and "78 frames" in m
+    assert "takes no data" in _event_message("blocked", {"port": "/dev/ttyS1"})
+    assert "lost" in _event_message("disconnected", {"port": "p", "error": "EIO"})
 
 
 def test_training_from_simulated_labels_detects_the_junction(tmp_path):

@@ -97,6 +97,11 @@ def test_capture_clock_maps_by_the_tightest_offset_and_resyncs_on_a_jump():
     assert t == pytest.approx(100.199) and c.resyncs == 1       # this frame stays late (stale) ...
     assert c.capture(0.25, 100.849) == pytest.approx(100.849)   # ... the next ones map anew
     assert CaptureClock(live=False).capture(5.0, 7.0) == 7.0    # not real-time: stamped when read
+    # a source that renders when asked (simulator, replay) captured nothing before read() was
+    # called: a backlog behind a slow consumer does not age its frames, its rendering does
+    d = CaptureClock(live=True, on_demand=True)
+    d.capture(0.0, 10.0, 9.99)
+    assert d.capture(0.1, 10.4, 10.37) == pytest.approx(10.37)
 
 
 def test_rois_outside_the_image_are_an_error_and_never_a_crash(frames):

@@ -203,6 +203,23 @@ def test_model_file_roundtrip_and_errors(tmp_path, rng):
         load_model(tmp_path / "bad.json")
     with pytest.raises(InputError, match="does not exist"):
         load_model(tmp_path / "missing.json")
+    # QA: an empty model said "classifies NonexNone windows"; it names what is missing now
+    (tmp_path / "empty.json").write_text('{"format":"weldscope-seam-svm","schema_version":1}')
+    with pytest.raises(InputError) as e:
+        load_model(tmp_path / "empty.json")
+    msg = str(e.value)
+    assert "incomplete" in msg and "'window'" in msg and "'hog'" in msg and "'lbp'" in msg and "None" not in msg
+    assert "train-seam" in msg
+    for broken, what in (({**d, "schema_version": 1, "hog": {"b": 0.1}}, "damaged"),
+                         ({**d, "schema_version": 1, "window": {"stride_px": 8}}, "window size"),
+                         ({**d, "schema_version": "one"}, "not a number"),
+                         ({**d, "schema_version": 1, "window": {"width_px": 32, "height_px": 64}}, "32 x 64")):
+        (tmp_path / "b.json").write_text(json.dumps(broken))
+        with pytest.raises((InputError, CompatibilityError), match=what):
+            load_model(tmp_path / "b.json")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(InputError, match="not a Weldscope seam model"):
+        load_model(tmp_path / "list.json")
 
 
 def test_default_model_is_shipped_with_its_report():
@@ -245,3 +262,25 @@ def test_filter_has_no_lag_on_a_ramp_and_its_step_latency_is_as_documented():
     assert out.value_mm == pytest.approx(0.004 * 59, abs=1e-4)
     assert step_response_frames(FilterParams()) == 2          # docs/seam-tracking.md
     assert step_response_frames(FilterParams(mode="none")) == 0
+
+
+def test_the_per_frame_pipeline_makes_no_lapack_call(monkeypatch, scene):
+    """Speed on a loaded machine: np.linalg.lstsq (LAPACK/BLAS) woke OpenBLAS's worker threads on
+    every frame, which then spun: 3.5 ms of extra CPU and ~5 ms of wall time per frame on the
+    2-core box (process CPU 7.8 ms against 4.3 ms of the pipeline thread). The per-frame path
+    solves its 2- and 3-unknown fits in closed form; here any LAPACK least-squares call fails."""
+    from core.seam.pipeline import SeamPipeline
+
+    pipe = SeamPipeline(load_model())
+    frames = [scene.render(i) for i in (400, 401, 402)]
+    pipe.process(frames[0])
+
+    def forbidden(*a, **k):
+        raise AssertionError("LAPACK least squares in the per-frame path")
+
+    monkeypatch.setattr(np.linalg, "lstsq", forbidden)
+    monkeypatch.setattr(np, "polyfit", forbidden)
+    rs = [pipe.process(f) for f in frames[1:]]
+    assert all(r.valid for r in rs)
+    for r, f in zip(rs, frames[1:]):
+        assert abs(r.raw_deviation_mm - f.meta["truth"]["deviation_mm"]) < 0.05

@@ -77,3 +77,19 @@ def test_mesh_is_consistent(rng):
 def test_too_few_points_raise():
     with pytest.raises(ValueError):
         reconstruct_surface(np.zeros((2, 3)), 0.035)
+
+
+def test_lowess_uses_every_point_inside_a_wide_window(rng):
+    # a window holding far more than min_points points: every point in it counts (the
+    # neighbourhood search widens for those queries) - compared with a brute-force fit
+    P = _cloud(rng, 4000, noise=0.01)
+    q = np.column_stack([rng.uniform(-3, 3, 25), rng.uniform(-2, 3, 25)])
+    window = 0.6                                         # ~45 points inside, min_points 10
+    z = lowess_2d(P[:, :2], P[:, 2], q, window, 10, degree=2)
+    for (qx, qy), zq in zip(q, z):
+        d = np.hypot(P[:, 0] - qx, P[:, 1] - qy)
+        w = np.clip(1 - (d / (window * 1.0001)) ** 3, 0, None) ** 3
+        dx, dy = P[:, 0] - qx, P[:, 1] - qy
+        B = np.column_stack([np.ones_like(dx), dx, dy, dx * dx, dx * dy, dy * dy])
+        c = np.linalg.lstsq(B * np.sqrt(w)[:, None], P[:, 2] * np.sqrt(w), rcond=None)[0]
+        assert zq == pytest.approx(c[0], abs=1e-6)

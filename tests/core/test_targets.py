@@ -136,3 +136,104 @@ def test_cli_prints_the_dot_matrix_target(tmp_path):
     assert main(["target", "dot_matrix_1mm", "--out", str(out)]) == 0
     svg = out.read_text()
     assert svg.count("<circle") >= 37 * 49 and "100 mm" in svg
+
+
+# ----------------------------------------------------------------- everything on the page
+def _svg_drawn_extents(svg: str):
+    """(xmin, ymin, xmax, ymax) mm of every drawn element of our SVG (text by Helvetica metrics)."""
+    from calibration_targets.render import text_width_mm
+
+    xs0, ys0, xs1, ys1 = [], [], [], []
+    for m in re.finditer(r'<rect x="([\d.-]+)" y="([\d.-]+)" width="([\d.]+)" height="([\d.]+)"', svg):
+        x, y, w, h = map(float, m.groups())
+        if (x, y) == (0.0, 0.0):
+            continue  # the white page background
+        xs0.append(x), ys0.append(y), xs1.append(x + w), ys1.append(y + h)
+    for m in re.finditer(r'<circle cx="([\d.-]+)" cy="([\d.-]+)" r="([\d.]+)"', svg):
+        cx, cy, r = map(float, m.groups())
+        xs0.append(cx - r), ys0.append(cy - r), xs1.append(cx + r), ys1.append(cy + r)
+    for m in re.finditer(r'<line x1="([\d.-]+)" y1="([\d.-]+)" x2="([\d.-]+)" y2="([\d.-]+)" [^>]*stroke-width="([\d.]+)"', svg):
+        x0, y0, x1, y1, lw = map(float, m.groups())
+        xs0.append(min(x0, x1) - lw / 2), ys0.append(min(y0, y1) - lw / 2)
+        xs1.append(max(x0, x1) + lw / 2), ys1.append(max(y0, y1) + lw / 2)
+    texts = []
+    for m in re.finditer(r'<text x="([\d.-]+)" y="([\d.-]+)" [^>]*font-size="([\d.]+)"[^>]*>(.*?)</text>', svg):
+        x, y, size = map(float, m.groups()[:3])
+        text = m.group(4).replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&")
+        texts.append(text)
+        xs0.append(x), ys0.append(y - 0.75 * size), xs1.append(x + text_width_mm(text, size)), ys1.append(y + 0.25 * size)
+    return (min(xs0), min(ys0), max(xs1), max(ys1)), texts
+
+
+def _pdf_drawn_extents(data: bytes):
+    """(page w, page h) pt and (xmin, ymin, xmax, ymax) pt of every path point and text box
+    of a reportlab PDF (content stream decoded independently of the renderer)."""
+    import base64
+    import zlib
+
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    box = re.search(rb"/MediaBox \[\s*0 0 ([\d.]+) ([\d.]+)\s*\]", data)
+    raw = re.search(rb"stream\r?\n(.*?)endstream", data, re.S).group(1).strip()
+    content = zlib.decompress(base64.a85decode(raw, adobe=True)).decode("latin-1")
+    xs, ys = [], []
+    for m in re.finditer(r"((?:-?[\d.]+\s+)+)(m|l|c|re)\b", content):
+        v = [float(t) for t in m.group(1).split()]
+        if m.group(2) == "re":
+            x, y, w, h = v[-4:]
+            xs += [x, x + w]
+            ys += [y, y + h]
+        else:
+            n = {"m": 2, "l": 2, "c": 6}[m.group(2)]
+            xs += v[-n::2]
+            ys += v[-n + 1::2]
+    size = 12.0
+    for m in re.finditer(r"/F1 ([\d.]+) Tf|1 0 0 1 ([\d.-]+) ([\d.-]+) Tm \(((?:[^()\\]|\\.)*)\) Tj", content):
+        if m.group(1):
+            size = float(m.group(1))
+            continue
+        x, y = float(m.group(2)), float(m.group(3))
+        text = re.sub(r"\\(.)", r"\1", m.group(4))
+        xs += [x, x + stringWidth(text, "Helvetica", size)]
+        ys += [y - 0.25 * size, y + 0.75 * size]
+    return (float(box.group(1)), float(box.group(2))), (min(xs), min(ys), max(xs), max(ys))
+
+
+@pytest.mark.parametrize("name", sorted(standard_targets()))
+def test_bar_label_and_text_lie_inside_the_page(tmp_path, name):
+    """QA issue 3: on small targets the 100 mm bar, its label and the text ran off the auto page."""
+    from calibration_targets.render import PAGE_MARGIN_MM
+
+    spec = standard_targets()[name]
+    pages = ["auto", "A4"]
+    for page in pages:
+        try:
+            out = render_target(spec, tmp_path / f"t_{page}.svg", page=page)
+        except InputError as exc:
+            assert page == "A4" and "larger page" in str(exc)   # too big for A4: refused, not cut
+            continue
+        svg = out.read_text()
+        pw, ph = map(float, re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
+        (x0, y0, x1, y1), texts = _svg_drawn_extents(svg)
+        tol = 1e-3
+        assert x0 >= PAGE_MARGIN_MM - tol and y0 >= PAGE_MARGIN_MM - tol, (page, x0, y0)
+        assert x1 <= pw - PAGE_MARGIN_MM + tol and y1 <= ph - PAGE_MARGIN_MM + tol, (page, pw, ph, x1, y1)
+        # the bar is exactly 100 mm, with its "100 mm" label right of it, both on the page
+        bar = re.findall(r'<line x1="([\d.]+)" y1="([\d.]+)" x2="([\d.]+)" y2="([\d.]+)" stroke="rgb\(0,0,0\)" '
+                         r'stroke-width="0.500"', svg)
+        assert len(bar) == 1 and float(bar[0][2]) - float(bar[0][0]) == pytest.approx(100.0)
+        assert "100 mm" in texts and float(bar[0][2]) < pw - PAGE_MARGIN_MM
+        # the whole label and note are printed (wrapping may split them into lines)
+        words = " ".join(texts).split()
+        assert " ".join(spec.label().split()) in " ".join(words)
+        if spec.description:
+            assert " ".join(spec.description.split()) in " ".join(words)
+        if page == "auto":  # "just large enough": no more than the margins around the content
+            assert x0 < PAGE_MARGIN_MM + 0.5 and x1 > pw - PAGE_MARGIN_MM - 0.5
+        # PDF: same page and everything drawn inside its MediaBox (less the margin)
+        pdf = render_target(spec, tmp_path / f"t_{page}.pdf", page=page).read_bytes()
+        (bw, bh), (px0, py0, px1, py1) = _pdf_drawn_extents(pdf)
+        mm = 72 / 25.4
+        assert bw == pytest.approx(pw * mm, abs=0.01) and bh == pytest.approx(ph * mm, abs=0.01)
+        m = PAGE_MARGIN_MM * mm - 0.01
+        assert px0 >= m and py0 >= m and px1 <= bw - m and py1 <= bh - m, (page, (px0, py0, px1, py1), (bw, bh))

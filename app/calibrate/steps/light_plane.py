@@ -11,6 +11,11 @@ line (grey). From two poses on, the plane is fitted in a worker (robust least sq
 3-D view shows every pose's points and the plane; RMS and max point-to-plane distances are
 listed per pose; alike poses give a warning (or a refusal when the lines are collinear).
 Save writes the versioned JSON (docs/laser.md) and marks the step done.
+
+While no pose is selected (before the first capture, after Clear, or after "Preview") the image
+is a preview of what a capture would give, computed in a worker: the next simulated pose, or the
+live frames as they arrive with the overlay (board outline, line points, a message) of the
+latest processed frame, at most one per PREVIEW_INTERVAL_S.
 """
 from __future__ import annotations
 
@@ -161,7 +166,7 @@ class LightPlanePage(QWidget):
         self.target_combo.setMinimumWidth(290)
         self.target_combo.currentIndexChanged.connect(self._on_target)
         bar.addWidget(self.target_combo)
-        self.capture_button = QPushButton("Capture pose")
+        self.capture_button = QPushButton("Capture")
         self.capture_button.setToolTip("Add the current board pose (the line must cross the printed pattern)")
         self.capture_button.clicked.connect(self.capture)
         bar.addWidget(self.capture_button)
@@ -176,7 +181,7 @@ class LightPlanePage(QWidget):
         self.clear_button.clicked.connect(self.clear)
         bar.addWidget(self.clear_button)
         bar.addStretch(1)
-        self.live_button = QPushButton("Live view")
+        self.live_button = QPushButton("Preview")
         self.live_button.setToolTip("Show the next view with its board outline and line (instead of a captured pose)")
         self.live_button.clicked.connect(self.show_preview)
         bar.addWidget(self.live_button)
@@ -351,6 +356,8 @@ class LightPlanePage(QWidget):
         import time
 
         if self.camera is None or self.spec is None or self._preview_running() or not self._showing_preview():
+            return
+        if not self.isVisible():  # another page or workspace is shown: no background work (showEvent asks again)
             return
         if self._task is not None and self._task.running:
             return
@@ -678,6 +685,10 @@ class LightPlanePage(QWidget):
             self.context.set_calibration("light_plane", p)
         self._status(f"Saved {p}.")
         return p
+
+    def showEvent(self, event) -> None:  # noqa: N802
+        super().showEvent(event)
+        self._request_preview()
 
     def closeEvent(self, event) -> None:  # noqa: N802
         if self._task is not None:

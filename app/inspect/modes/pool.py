@@ -123,6 +123,15 @@ class PoolMode(QWidget):
         root.setContentsMargins(0, 0, 0, 0)
         root.setSpacing(0)
         root.addWidget(self._build_bar())
+        # warnings of the last result (calibration, plate, implausible pool): loud, never silent
+        self.warn_box = QLabel("")
+        self.warn_box.setObjectName("poolWarnings")
+        self.warn_box.setWordWrap(True)
+        self.warn_box.setTextFormat(Qt.TextFormat.RichText)
+        self.warn_box.setStyleSheet("#poolWarnings { background: #4a2a12; color: #ffd9a8; border: 1px solid #d9822b;"
+                                    " border-radius: 4px; padding: 4px 8px; margin: 2px 6px; }")
+        self.warn_box.hide()
+        root.addWidget(self.warn_box)
         body = QSplitter(Qt.Orientation.Horizontal)
         body.setChildrenCollapsible(False)
         # left column: the source banner, the pair and, under it, the history plots
@@ -191,6 +200,8 @@ class PoolMode(QWidget):
         lay = QHBoxLayout(self.banner)
         lay.setContentsMargins(10, 6, 10, 6)
         self.banner_text = QLabel("")
+        self.banner_text.setObjectName("poolSourceBannerText")
+        self.banner_text.setStyleSheet("background: transparent; color: #f3e3b0;")
         self.banner_text.setWordWrap(True)
         self.banner_text.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
         self.banner_button = QPushButton("Switch to the simulated weld pool")
@@ -229,8 +240,10 @@ class PoolMode(QWidget):
         for name, unit in (("Matches", ""), ("Inliers", ""), ("Inlier rate", "%"), ("Points", ""),
                            ("Features L/R", "")):
             f.set_figure(name, None, unit, "Matching")
-        for name in ("Pair", "Detect", "Describe", "RANSAC", "Guided", "Surface"):
+        for name in ("Pair", "Pair CPU", "Detect", "Describe", "RANSAC", "Guided", "Surface"):
             f.set_figure(name, None, "ms", "Time")
+        f.set_figure("Pair CPU", None, "ms", "Time", tooltip="CPU time of all threads for the pair (wall time above "
+                     "grows with the machine's load; the CPU time does not)")
         f.set_figure("Frames", 0, "", "Stream")
         f.set_figure("Dropped", 0, "", "Stream", tooltip="Pairs skipped because the previous one was still running")
 
@@ -322,10 +335,22 @@ class PoolMode(QWidget):
         left, right, meta, t_s, _ = self._job
         self.history.append((t_s, res.width_mm, res.length_mm, res.depth_mm))
         self._pair = (left, right)
-        self.status.setText(f"Calibration: {label}" + "".join(f"   \u26a0 {m}" for m in res.messages))
+        self.status.setText(f"Calibration: {label}")
+        self._show_warnings(res.messages)
         if self.isVisible():
             self._show_result(res)
         self._next()
+
+    def _show_warnings(self, messages: list) -> None:
+        import html
+
+        if not messages:
+            self.warn_box.hide()
+            self.warn_box.setText("")
+            return
+        self.warn_box.setText("<b>\u26a0 Warning" + ("s" if len(messages) > 1 else "") + ":</b><br>"
+                              + "<br>".join(f"\u2022 {html.escape(str(m))}" for m in messages))
+        self.warn_box.show()
 
     def _on_error(self, exc: BaseException, tb: str) -> None:
         from core.errors import WeldscopeError
@@ -334,9 +359,10 @@ class PoolMode(QWidget):
         self.last_error = msg
         self.result = None
         self.status.setText(msg)
+        self._show_warnings([])
         self.context.status_message.emit(msg)
         # no stale surface: clear the 3-D view and the pool figures
-        for name in ("surface", "completed", "points", "centre", "centre_stem", "centre_label"):
+        for name in ("surface", "completed", "points", "centre", "centre_stem", "centre_label-labels"):
             self.scene.remove(name)
         for name in ("Depth", "Width", "Length", "Centre x", "Centre y"):
             self.figures.set_figure(name, None, "mm", "Pool")
@@ -369,6 +395,7 @@ class PoolMode(QWidget):
                      "", "Matching")
         st = res.stage_seconds
         f.set_figure("Pair", 1e3 * res.seconds, "ms", "Time", precision=0)
+        f.set_figure("Pair CPU", 1e3 * res.cpu_seconds, "ms", "Time", precision=0)
         for name, key in (("Detect", "detect"), ("Describe", "describe"), ("RANSAC", "ransac"), ("Guided", "guided"),
                           ("Surface", "surface")):
             f.set_figure(name, 1e3 * st.get(key, 0.0), "ms", "Time", precision=1)
