@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -105,7 +106,8 @@ def _handler(args: argparse.Namespace) -> int:
 
 def _alternatives(spec: TargetSpec) -> list[TargetSpec]:
     """Targets that are often confused with ``spec``, most likely first: the other circle-grid
-    kind, and larger boards of the same kind (a detector can lock onto part of a larger grid)."""
+    kind, and larger chessboards (up to 3 more corners each way, largest first: a detector can
+    lock onto part of a larger grid)."""
     out: list[TargetSpec] = []
     if spec.kind in ("circles", "acircles"):
         other = "acircles" if spec.kind == "circles" else "circles"
@@ -116,8 +118,6 @@ def _alternatives(spec: TargetSpec) -> list[TargetSpec]:
                 pass
     if spec.kind == "chessboard":
         sizes = [(spec.cols + i, spec.rows + j) for i in range(4) for j in range(4) if i or j]
-        sizes += [(c, r) for c, r in [(spec.cols - 1, spec.rows), (spec.cols, spec.rows - 1), (spec.cols - 1, spec.rows - 1)]
-                  if c >= 2 and r >= 2]
         sizes.sort(key=lambda cr: -(cr[0] * cr[1]))
         for c, r in sizes:
             out.append(replace(spec, cols=c, rows=r, name=""))
@@ -136,7 +136,20 @@ def target_hints(files: list[Path], dets: list[Detection], spec: TargetSpec, max
         except (KeyError, WeldscopeError):
             continue
     hint = ""
-    for alt in _alternatives(spec):
+    # Sizes the detector's own diagnosis of the failed views suggests go first.
+    suggested = []
+    for d in dets:
+        for c, r in re.findall(r"--cols (\d+) --rows (\d+)", d.message or "") if not d.found else []:
+            if (int(c), int(r)) not in suggested and (int(c), int(r)) != (spec.cols, spec.rows):
+                suggested.append((int(c), int(r)))
+    alts = []
+    for c, r in suggested:
+        try:
+            alts.append(replace(spec, cols=c, rows=r, name=""))
+        except InputError:
+            pass
+    alts += [a for a in _alternatives(spec) if (a.kind, a.cols, a.rows) not in {(b.kind, b.cols, b.rows) for b in alts}]
+    for alt in alts:
         hits = []
         for name, img in images:  # stop at the first image without it
             if not detect_target(img, alt, fast=True).found:
@@ -144,10 +157,12 @@ def target_hints(files: list[Path], dets: list[Detection], spec: TargetSpec, max
             hits.append(name)
         if images and len(hits) == len(images):
             if alt.kind != spec.kind:
-                hint = (f"{'An' if alt.label()[0] in 'aeiou' else 'A'} {alt.label()} is in view of {', '.join(hits)}: use --pattern {alt.kind} "
+                article = "An" if alt.label()[0] in "aeiou" else "A"
+                hint = (f"{article} {alt.label()} is in view of {', '.join(hits)}: use --pattern {alt.kind} "
                         f"--cols {alt.cols} --rows {alt.rows} if that is your target.")
             else:
-                hint = (f"A larger {alt.kind} with {alt.cols} x {alt.rows} "
+                bigger = "larger " if alt.n_points > spec.n_points else ""
+                hint = (f"A {bigger}{alt.kind} with {alt.cols} x {alt.rows} "
                         + ("inner corners" if alt.kind == "chessboard" else "points")
                         + f" is in view of {', '.join(hits)}: use --cols {alt.cols} --rows {alt.rows} if that is your board.")
             break

@@ -1,7 +1,8 @@
 """Where the board has been seen, how it was tilted, what to do next, and when to auto-capture.
 
 - ``CoverageMap``: a grid over the image counting the views whose board covered each cell, the
-  tilt of every view, and plain hints ("cover the top-right corner", "tilt the board left").
+  tilt of every view, and plain hints ("cover the top-right corner", "tilt the board left",
+  "bring the board closer" until one view's board covers half the image).
 - ``estimate_board_pose`` / ``guess_focal_px``: board pose of one view without a calibration
   (focal length guessed from all views' homographies with Zhang's constraints), used for tilt
   hints and for the fronto-parallel degeneracy check.
@@ -28,6 +29,8 @@ ZONE_NAMES = (
 TILT_BIN_DEG = 15.0
 #: Views the hints ask for before they say "solve".
 RECOMMENDED_VIEWS = 15
+#: The hints ask for a closer board until one view's board covers this share of the image.
+FILL_HINT_FRACTION = 0.5
 
 
 # =========================================================================== poses without K
@@ -293,6 +296,9 @@ class CoverageMap:
             "bottom": "Tilt the board forward (bottom edge farther away).",
         }
         out += [tips[k] for k in ("left", "right", "top", "bottom") if not bins[k]]
+        if max(float(v.cells.mean()) for v in self.views) < FILL_HINT_FRACTION:
+            out.append("Bring the board closer so that it fills most of the image in some views (tilted as well): "
+                       "a board that fills the field pins down the principal point, above all with narrow lenses.")
         if n < recommended_views:
             more = recommended_views - n
             out.append(f"Capture {more} more view{'s' if more != 1 else ''}: move the board to new places and angles.")

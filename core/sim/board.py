@@ -511,12 +511,14 @@ def calibration_poses(
     within ``centre_spread`` (fraction of the image size) of the image centre; roll about the
     board normal is small (``roll_deg``) so the rectangular board covers the image corners.
 
-    Why (measured with ``calibrate_intrinsics``, standard model, 0.03 px corner noise, 25 views
-    of chessboard_12x9_5mm through ``CameraModel.paper_default()``, a 25 mm lens with a 15 deg
-    field): the principal point's 1-sigma is 0.70 px with these poses against 1.46 px with
-    ``random_board_poses`` (tilt 15-50 deg, 55-90 % fill); filling the field matters most,
-    strong tilts alone (40-60 deg at a smaller fill) do not help (1.1-2 px). 8 mm lens: 0.09 px
-    against 0.20 px. Raises ValueError when the board cannot be placed.
+    Why (the solver's own 1-sigma of the principal point, ``calibrate_intrinsics`` with the
+    standard model, exact projections + 0.03 px noise, mean of 6 seeds): 25 views of
+    chessboard_12x9_5mm through ``CameraModel.paper_default()`` (25 mm lens, 15 deg field)
+    0.72 px with these poses against 1.47 px with ``random_board_poses`` (tilt 15-50 deg,
+    55-90 % fill); 15 views 0.93 against 1.93 px; the 8 mm lens of ``bench camera`` 0.08 against
+    0.16 px (25 views). Filling the field matters most; strong tilts alone (40-60 deg with the
+    board smaller in the image) do not help (1.1-2 px). Raises ValueError when the board
+    cannot be placed.
     """
     w, h = camera.size
     d0, d1 = default_distance_range(camera, spec, (fill[0], fill[1]))

@@ -26,7 +26,10 @@ Left and right images are processed in two threads (OpenCV and numpy release the
 Errors a technician can act on are raised as ``core.errors`` exceptions: images of different
 sizes (InputError), a calibration for another image size or another rig (CompatibilityError),
 a pair without texture or without enough consistent matches (``NoSurfaceError``, an
-InputError: no surface is invented).
+InputError: no surface is invented), the same picture twice or left and right swapped
+(``PairOrderError``, a NoSurfaceError). Doubts that do not stop the reconstruction are
+warnings in ``PoolResult.messages`` (``summary()["warnings"]``): the calibration's target record
+or geometry (``core.stereo.plausibility``), the plate level, a pool outside ``PoolConfig.limits``.
 """
 from __future__ import annotations
 

@@ -85,3 +85,22 @@ def test_board_scene_holds_and_moves():
     t7 = scene.render(7).meta["truth"]
     assert t7["still"] and t7["pose_index"] == 1
     assert f0.image.shape == (512, 640) and f0.t_s == 0.0 and scene.render(5).t_s == pytest.approx(5 / scene.nominal_fps)
+
+
+@pytest.mark.parametrize("name", ["board", "board_charuco", "board_acircles"])
+def test_default_recording_holds_enough_still_poses(name):
+    """QA issue 3 (6): `weldscope sim board` recorded 100 frames = 5 still poses by default.
+    The sim command records the scene's ``n_frames`` (at most 500): that must hold >= 15 poses
+    the board is held still long enough to be auto-captured (0.6 s)."""
+    scene = make_scene(name)
+    n = min(getattr(scene, "n_frames", None) or 100, 500)     # the rule of app/commands/sim.py
+    still: dict[int, int] = {}
+    for i in range(n):
+        _T, is_still, k = scene.pose_at(i)
+        if is_still:
+            still[k] = still.get(k, 0) + 1
+    long_enough = [k for k, c in still.items() if c / scene.nominal_fps >= 0.6]
+    assert len(long_enough) >= 15 and len(set(long_enough)) == len(long_enough)
+    cam = scene.camera
+    for T in scene.poses:                                      # every pose fully in view
+        assert pose_in_view(cam, scene.spec, T)

@@ -36,6 +36,12 @@ def test_cells_and_corner_hint():
     cov.add_view(_pts(c, T2), SPEC.object_points())
     assert cov.zone_fractions()[0, 2] >= 0.5
     assert "top-right" not in cov.hints()[0]
+    # small boards only: ask for a board that fills the field (issue 3: narrow-lens principal point)
+    assert any("Bring the board closer" in h for h in cov.hints())
+    T3 = pose_from_params(c, SPEC, 220, None, 0.0, 0.0, 0.0)  # the board fills most of the image
+    cov.add_view(_pts(c, T3), SPEC.object_points())
+    assert cov.views[-1].cells.mean() > 0.5
+    assert not any("Bring the board closer" in h for h in cov.hints())
 
 
 def test_tilt_direction_names_match_geometry():

@@ -240,10 +240,9 @@ class PoolMode(QWidget):
         for name, unit in (("Matches", ""), ("Inliers", ""), ("Inlier rate", "%"), ("Points", ""),
                            ("Features L/R", "")):
             f.set_figure(name, None, unit, "Matching")
-        for name in ("Pair", "Pair CPU", "Detect", "Describe", "RANSAC", "Guided", "Surface"):
-            f.set_figure(name, None, "ms", "Time")
-        f.set_figure("Pair CPU", None, "ms", "Time", tooltip="CPU time of all threads for the pair (wall time above "
-                     "grows with the machine's load; the CPU time does not)")
+        for name in ("Pair", "Detect", "Describe", "RANSAC", "Guided", "Surface"):
+            f.set_figure(name, None, "ms", "Time", tooltip="wall time (grows with the machine's load; "
+                                                           "bench pool gives wall and CPU time)")
         f.set_figure("Frames", 0, "", "Stream")
         f.set_figure("Dropped", 0, "", "Stream", tooltip="Pairs skipped because the previous one was still running")
 
@@ -395,7 +394,6 @@ class PoolMode(QWidget):
                      "", "Matching")
         st = res.stage_seconds
         f.set_figure("Pair", 1e3 * res.seconds, "ms", "Time", precision=0)
-        f.set_figure("Pair CPU", 1e3 * res.cpu_seconds, "ms", "Time", precision=0)
         for name, key in (("Detect", "detect"), ("Describe", "describe"), ("RANSAC", "ransac"), ("Guided", "guided"),
                           ("Surface", "surface")):
             f.set_figure(name, 1e3 * st.get(key, 0.0), "ms", "Time", precision=1)
