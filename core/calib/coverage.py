@@ -332,7 +332,8 @@ class AutoCapture:
     for at least ``still_s`` seconds, and the view adds coverage (new cells, a new tilt
     direction, or a pose at least ``min_novelty`` (fraction of the image diagonal) from every
     captured view). After a capture it re-arms only once the board moved by ``rearm_frac`` of
-    the diagonal.
+    the diagonal on average, or one of its points by twice that, or its tilt changed by
+    ``rearm_tilt_deg`` (a board that fills the image and is tilted in place moves little).
     """
 
     coverage: CoverageMap
@@ -340,9 +341,11 @@ class AutoCapture:
     still_s: float = 0.6
     min_novelty: float = 0.06
     rearm_frac: float = 0.03
+    rearm_tilt_deg: float = 10.0
     _prev: np.ndarray | None = None
     _still_since: float | None = None
     _captured_at: np.ndarray | None = None
+    _captured_tilt: tuple[float, float] | None = None
 
     def _threshold(self) -> float:
         if self.still_px is not None:
@@ -353,6 +356,7 @@ class AutoCapture:
         self._prev = None
         self._still_since = None
         self._captured_at = None
+        self._captured_tilt = None
 
     def update(self, image_points: np.ndarray | None, object_points: np.ndarray | None, t_s: float) -> CaptureDecision:
         """Feed one frame's detection (None when no board) and its time (s)."""
@@ -362,9 +366,14 @@ class AutoCapture:
         pts = np.asarray(image_points, float).reshape(-1, 2)
         diag = float(np.hypot(*self.coverage.image_size))
         if self._captured_at is not None:
-            if len(self._captured_at) != len(pts) or \
-                    np.linalg.norm(self._captured_at - pts, axis=1).mean() > self.rearm_frac * diag:
-                self._captured_at = None  # moved on: armed again
+            moved = np.linalg.norm(self._captured_at - pts, axis=1) if len(self._captured_at) == len(pts) else None
+            # Moved on (armed again): shifted, or tilted in place (the board's edges moved).
+            rearm = moved is None or moved.mean() > self.rearm_frac * diag or moved.max() > 2 * self.rearm_frac * diag
+            if not rearm and self._captured_tilt is not None and object_points is not None:
+                _t, tx, ty = self.coverage.view_tilt(object_points, pts)
+                rearm = float(np.hypot(tx - self._captured_tilt[0], ty - self._captured_tilt[1])) >= self.rearm_tilt_deg
+            if rearm:
+                self._captured_at = None
         moving = self._prev is None or len(self._prev) != len(pts) or \
             float(np.linalg.norm(self._prev - pts, axis=1).max()) > self._threshold()
         self._prev = pts
@@ -379,6 +388,7 @@ class AutoCapture:
         gain = self.coverage.gain_of(pts, object_points)
         if not self.coverage.views or gain["new_cells"] > 0 or gain["new_tilt_bins"] or gain["novelty"] >= self.min_novelty:
             self._captured_at = pts
+            self._captured_tilt = None if object_points is None else self.coverage.view_tilt(object_points, pts)[1:]
             return CaptureDecision(True, "capture", still, "Captured.")
         return CaptureDecision(False, "redundant", still,
                                "This view is like one already captured: move or tilt the board.")

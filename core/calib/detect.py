@@ -313,12 +313,15 @@ def _origin_near_top_left(g: np.ndarray) -> np.ndarray:
     return g.reshape(-1, 2).copy()
 
 
-def largest_chessboard(grey: np.ndarray) -> tuple[int, int] | None:
+def largest_chessboard(grey: np.ndarray, near: tuple[int, int] | None = None) -> tuple[int, int] | None:
     """(cols, rows) inner corners of the largest chessboard in view, or None.
 
-    ``findChessboardCornersSB`` with CALIB_CB_LARGER grows a 3x3 seed to the whole board (its
-    meta output has the board's size); a search over nearby sizes would stop at the first
-    sub-board (a 7x5 search on a 9x6 board finds 6x4 inside it)."""
+    Two searches, the larger result wins: ``findChessboardCornersSB`` with CALIB_CB_LARGER grows
+    a 3x3 seed towards the whole board (its meta output has the board's size; on small or
+    oblique boards it can stop short), and, when ``near`` (the size the user asked for) is
+    given, every size within +-2 of it in either orientation, tried largest first. A search that
+    stopped at the first hit would report a sub-board (a 7x5 search on a 9x6 board finds 6x4).
+    """
     f = _downscale_factor(grey, 800)
     small = grey if f == 1 else cv2.resize(grey, (grey.shape[1] // f, grey.shape[0] // f), interpolation=cv2.INTER_AREA)
     flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_LARGER
@@ -334,13 +337,27 @@ def largest_chessboard(grey: np.ndarray) -> tuple[int, int] | None:
                 best = size
         if best is not None:
             break
+    if near is not None:
+        c, r = near
+        cands = {(a, b) for dc in range(-2, 3) for dr in range(-2, 3)
+                 for a, b in ((c + dc, r + dr), (r + dr, c + dc)) if min(a, b) >= 3 and (a, b) != (c, r)}
+        for a, b in sorted(cands, key=lambda s: -s[0] * s[1]):
+            if best is not None and a * b <= best[0] * best[1]:
+                break
+            try:
+                ok, _ = cv2.findChessboardCornersSB(small, (a, b), cv2.CALIB_CB_NORMALIZE_IMAGE)
+            except cv2.error:
+                ok = False
+            if ok:
+                best = (a, b)
+                break
     return best
 
 
 def diagnose_chessboard(grey: np.ndarray, spec: TargetSpec) -> str:
     """Explain a failed chessboard detection: the size of the board that is in view, if any."""
     c, r = spec.cols, spec.rows
-    found = largest_chessboard(grey)
+    found = largest_chessboard(grey, near=(c, r))
     if found is not None:
         lo, hi = sorted(found)
         cc, rr = (hi, lo) if c >= r else (lo, hi)  # in the same orientation as the requested size

@@ -30,6 +30,7 @@ import numpy as np
 from core.errors import InputError
 from core.frame import Frame
 from core.seam.arc import ArcResult, Rect, arc_centreline, clip_rect, locate_arc_roi, to_gray
+from core.seam.blas import use_one_cv_blas_thread
 from core.seam.denoise import denoise
 from core.seam.deviation import (DeviationFilter, FilterParams, PixelScale, arc_quality, frame_confidence,
                                  roi_quality)
@@ -115,6 +116,7 @@ class SeamPipeline:
     """
 
     def __init__(self, model: SeamModel, config: SeamConfig | None = None, scale=None) -> None:
+        use_one_cv_blas_thread()  # process-wide: OpenCV's own BLAS workers only spin here (core.seam.blas)
         self.model = model
         self.config = config or SeamConfig()
         self.scale = scale or PixelScale(self.config.mm_per_px)

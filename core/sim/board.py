@@ -502,9 +502,11 @@ def calibration_poses(
 ) -> list[np.ndarray]:
     """``n`` T_cam_board (4x4, mm) designed for an intrinsics calibration, whole pattern in view.
 
-    Pose k is tilted by a uniform angle in ``tilt_deg`` about the in-plane axis at
-    k x 360 / ``n_axes`` deg (+- half a step) from the camera x axis, so that consecutive poses
-    tilt about the image x axis, the y axis and the diagonals, both ways; its distance makes the
+    Pose k is tilted by a uniform angle in ``tilt_deg`` about an in-plane axis at a multiple of
+    360 / ``n_axes`` deg (+- a quarter step) from the camera x axis, so that every ``n_axes``
+    poses tilt about the image x axis, the y axis and the diagonals, both ways; consecutive
+    poses take far-apart directions (0, 180, 90, 270, 45, ... deg for 8), so a hand-held
+    sequence changes the view visibly from one pose to the next; its distance makes the
     pattern span ``fill`` (uniform; fraction of the image width when square-on) of the field,
     so the board fills the image at several distances (a pose that does not fit is redrawn; the
     distances are relaxed by 10 % when a pose cannot be placed after 2000 draws); its centre lies
@@ -535,9 +537,8 @@ def calibration_poses(
         if since > 2000:
             relax *= 1.1
             since = 0
-        k = len(poses)
         step = 2 * np.pi / n_axes
-        axis = k * step + rng.uniform(-0.5, 0.5) * step
+        axis = _axis_order(n_axes)[len(poses) % n_axes] * step + rng.uniform(-0.25, 0.25) * step
         tilt = np.deg2rad(rng.uniform(*tilt_deg))
         d = rng.uniform(d0 * relax, d1 * relax)
         centre = ((0.5 + rng.uniform(-centre_spread, centre_spread)) * (w - 1),
@@ -547,6 +548,13 @@ def calibration_poses(
             poses.append(T)
             since = 0
     return poses
+
+
+def _axis_order(n: int) -> list[int]:
+    """0..n-1 in bit-reversed order (8: 0 4 2 6 1 5 3 7): each next direction far from the last."""
+    bits = max(1, int(np.ceil(np.log2(max(n, 2)))))
+    order = [int(format(i, f"0{bits}b")[::-1], 2) for i in range(2 ** bits)]
+    return [i for i in order if i < n]
 
 
 def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:

@@ -102,3 +102,25 @@ def test_auto_capture_on_the_hand_held_scene():
         assert not d.capture
     assert "redundant" in states
     assert ac.update(None, None, 99.0).state == "no board"
+
+
+def test_auto_capture_rearms_when_a_filling_board_is_tilted_in_place():
+    """A board that fills the image and is tilted the other way moves little in the image; it is
+    a new view all the same (issue 3: designed poses fill the field)."""
+    c = CameraModel.from_sensor(12.0, 5.2, (800, 640), dist=np.array([-0.15, 0.05, 0, 0, 0]))
+    spec = TargetSpec("chessboard", 9, 6, square_mm=7.0)
+    poses = [pose_from_params(c, spec, 180, None, np.deg2rad(a), 0.0, 0.0) for a in (-25.0, 22.0)]
+    pts = [c.project(apply_T(T, spec.object_points())) for T in poses]
+    diag = np.hypot(*c.size)
+    moved = np.linalg.norm(pts[1] - pts[0], axis=1)
+    assert moved.mean() < 0.03 * diag and moved.max() < 0.06 * diag       # little image motion
+    cov = CoverageMap(c.size)
+    ac = AutoCapture(cov, still_s=0.3)
+    caught = []
+    for k, p in enumerate(pts):
+        for i in range(6):
+            d = ac.update(p, spec.object_points(), k + 0.1 * i)
+            if d.capture:
+                caught.append(k)
+                cov.add_view(p, spec.object_points())
+    assert caught == [0, 1]

@@ -284,3 +284,15 @@ def test_the_per_frame_pipeline_makes_no_lapack_call(monkeypatch, scene):
     assert all(r.valid for r in rs)
     for r, f in zip(rs, frames[1:]):
         assert abs(r.raw_deviation_mm - f.meta["truth"]["deviation_mm"]) < 0.05
+
+
+def test_a_pipeline_puts_opencvs_own_blas_on_one_thread():
+    """OpenCV's bundled OpenBLAS (cv2.gemm: the window scores) spun its idle worker after every
+    call: whole-process CPU 11.3 ms per tracked frame at 100 frames/s against 5.0 ms on one
+    thread (bench link, 2-core box). A pipeline sets it to one thread for the process."""
+    pytest.importorskip("threadpoolctl")
+    from core.seam.blas import cv_blas_threads
+    from core.seam.pipeline import SeamPipeline
+
+    SeamPipeline(load_model())
+    assert cv_blas_threads() == 1
