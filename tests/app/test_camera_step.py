@@ -46,7 +46,8 @@ def _idle(page):
 def test_camera_page_end_to_end(qtbot, ctx, page, tmp_path):
     spec = find_target("chessboard_9x6_7mm")
     assert page.spec == spec
-    scene = make_board_scene(seed=4, camera=CAM, spec=spec, n_poses=4, hold_frames=8, move_frames=3, supersample=1,
+    # hold each pose for 1.5 s of frames: the live detector may skip a frame while it is busy
+    scene = make_board_scene(seed=4, camera=CAM, spec=spec, n_poses=4, hold_frames=15, move_frames=3, supersample=1,
                              fps=10.0)
     # --- live: the hand holds the board still at 4 poses; one auto-capture each
     for i in range(4 * scene.period):
