@@ -468,9 +468,7 @@ class SerialLink:
 
     def _send_idle(self, now: float) -> None:
         """Heartbeat, or a watchdog hold while tracking and the pipeline is silent."""
-        if not self._writable(0.0):
-            if self._ser is not None:
-                self._set_blocked(True)
+        if not self._writable(0.0):  # full just now: skip this one (blocked is judged on measurements)
             self._last_send_t = now  # try again one period later
             return
         active, last = self._active, self._last_measure_t

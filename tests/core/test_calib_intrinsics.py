@@ -201,10 +201,13 @@ def test_each_plausibility_check_names_what_is_wrong():
     assert problems(rms=0.8, vs=views[:3], found=3).endswith("against the print.")
 
 
-def test_undetermined_k3_is_warned_and_auto_drops_it(rng):
+def test_undetermined_k3_is_warned_and_auto_drops_it():
     """QA issue 3 (5): k3 = 18.0 +- 18.8 (truth 0) went without a warning."""
     cam = CameraModel.paper_default()                      # truth: k3 = 0
     spec = find_target("chessboard_12x9_5mm")
+    # k3 is pure noise here (~ N(0, sigma)): about 1 seed in 20 gives |k3| > 2 sigma, which the
+    # precondition below would report; this seed is one of the other 19.
+    rng = np.random.default_rng(11)
     dets = _exact(cam, spec, calibration_poses(cam, spec, 12, rng), rng)
     std = calibrate_intrinsics(dets, model="standard", holdout=False)
     k3, sd = std.camera.dist[4], std.std_intrinsics["k3"]
