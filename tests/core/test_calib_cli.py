@@ -131,7 +131,11 @@ def test_wrong_board_size_is_refused_and_keeps_the_file(real_data, tmp_path, cap
     out = tmp_path / "good.json"
     out.write_text('{"previous": "calibration"}\n')
     before = out.read_bytes()
-    args = ["calibrate", "camera", "--images", str(real_data / "laser_on_chessboard"), "--pattern", "chessboard",
+    photos = tmp_path / "photos"   # the 3 photos in which the 4 x 7 sub-grid is "found", and one other
+    photos.mkdir()
+    for n in (0, 1, 3, 4):
+        (photos / f"pose_{n}.jpg").write_bytes((real_data / "laser_on_chessboard" / f"pose_{n}.jpg").read_bytes())
+    args = ["calibrate", "camera", "--images", str(photos), "--pattern", "chessboard",
             "--cols", "4", "--rows", "7", "--square-mm", "40", "--out", str(out)]
     rc = main(args)
     cap = capsys.readouterr()
@@ -148,11 +152,11 @@ def test_wrong_board_size_is_refused_and_keeps_the_file(real_data, tmp_path, cap
 
 def test_unreadable_file_listed_once_and_verify_skips_it(sim_folder, tmp_path, capsys):
     """QA issue 3 (4, 7): the unreadable file was listed twice in the summary; --verify with
-    --skip-unreadable stopped at it; --verify with the wrong board size named no file."""
+    --skip-unreadable stopped at it."""
     folder, cam = sim_folder
     broken = tmp_path / "broken"
     broken.mkdir()
-    for p in sorted(folder.iterdir())[:5]:
+    for p in sorted(folder.iterdir())[:4]:
         (broken / p.name).write_bytes(p.read_bytes())
     (broken / "view_99.png").write_bytes(b"not a png at all")
     base = ["calibrate", "camera", "--images", str(broken), "--skip-unreadable"]
@@ -167,7 +171,4 @@ def test_unreadable_file_listed_once_and_verify_skips_it(sim_folder, tmp_path, c
     assert main(base + board + ["--verify", str(truth), "--json"]) == 0
     ver = json.loads(capsys.readouterr().out)
     assert ver["views_failed"] == 1 and "view_99.png" in ver["failed"] and ver["rms_px"] < 0.1
-    rc = main(base + ["--pattern", "chessboard", "--cols", "10", "--rows", "7", "--square-mm", "20",
-                      "--verify", str(truth)])
-    err = capsys.readouterr().err
-    assert rc == 2 and "view_00.png" in err and "--cols 9 --rows 6" in err and "view_99.png" in err
+    # (a wrong board size in --verify: test_calib_intrinsics.py::test_verify_skips_unreadable_and_names_failed_views)
