@@ -12,7 +12,16 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+def _shared_dir() -> Path:
+    """The project's shared folder (papers, real photos): beside the checkout, or named by
+    WELDSCOPE_SHARED_DIR, or the workplace's /work/shared (a clean clone may sit elsewhere)."""
+    for cand in (os.environ.get("WELDSCOPE_SHARED_DIR"), REPO.parent / "shared", "/work/shared"):
+        if cand and (Path(cand) / "data" / "real").is_dir():
+            return Path(cand)
+    return REPO.parent / "shared"
+
+
+SHARED = _shared_dir()
 REAL_DATA = SHARED / "data" / "real"
 
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "false")
