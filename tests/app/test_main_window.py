@@ -77,8 +77,9 @@ def test_opens_on_sim_renders_and_closes_cleanly(qtbot, window, env):
     assert area.std() > 10
     assert _saturated(area) > before + 200, "scan points not visible in the 3-D view"
     # status bar: measured frame rate and latency
-    qtbot.waitUntil(lambda: "fps" in w.status.fps_label.text() and w.runner.fps > 0, timeout=5000)
-    assert w.status.fps_label.text().strip()[0].isdigit()
+    # (the label is refreshed by the window's stats timer, after the runner has measured a rate)
+    qtbot.waitUntil(lambda: w.runner.fps > 0 and w.status.fps_label.text().strip()[:1].isdigit()
+                    and "fps" in w.status.fps_label.text(), timeout=5000)
     assert w.runner.latency_s is not None and w.runner.latency_s < 5
     # workspaces switch with the side bar
     for key in ("calibrate", "review", "inspect"):
