@@ -15,13 +15,6 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
-    return tmp_path
-
-
-@pytest.fixture
 def page(qtbot, env):
     from app.calibrate.steps.hand_eye import HandEyePage
 

@@ -19,13 +19,6 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
-    return tmp_path
-
-
-@pytest.fixture
 def window(qtbot, env):
     ctx = AppContext()
     w = MainWindow(ctx)

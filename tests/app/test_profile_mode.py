@@ -22,13 +22,6 @@ def cell_frames():
 
 
 @pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
-    return tmp_path
-
-
-@pytest.fixture
 def mode(qtbot, env):
     from app.inspect.modes.profile import ProfileModePage
 

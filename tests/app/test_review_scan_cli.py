@@ -11,13 +11,6 @@ from core.io.heightmap_files import write_heightmap
 from core.sim.specimens import comparison_specimen
 
 
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
-    return tmp_path
-
-
 def test_import_list_show(env, capsys):
     sim = comparison_specimen("Ra100", size_mm=(10.0, 20.0), spacing_mm=0.05, seed=7)
     assert sim.heightmap.meta["label"] == "rough"

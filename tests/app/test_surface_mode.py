@@ -13,13 +13,6 @@ from app.registry import inspect_modes
 pytestmark = pytest.mark.gl
 
 
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
-    return tmp_path
-
-
 def _short_pass(seed: int = 0):
     from core.sim.specimens import bead_scan
 
