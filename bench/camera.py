@@ -4,11 +4,15 @@ For each set (camera x views x noise): render the views (area-filtered renderer,
 distortion, blur, shot + read noise, cluttered background) at designed poses
 (``core.sim.board.calibration_poses``: the board filling the field at several distances, tilted
 20-55 deg about both image axes and the diagonals in turn), detect, and solve with
-- **weldscope**: SB + adaptive cornerSubPix detections, ``calibrate_intrinsics`` (standard
-  5-coefficient model, outlier rejection, std deviations, 5-fold held-out figure);
-- **baseline**: plain ``cv2.calibrateCamera`` (default flags) on the *same* detections;
+- **weldscope**: SB + cornerSubPix + point-symmetry refinement (``core.calib.corner_refine``),
+  ``calibrate_intrinsics`` (standard 5-coefficient model, outlier rejection, std deviations,
+  5-fold held-out figure);
+- **calibrateCamera**: plain ``cv2.calibrateCamera`` (default flags) on the *same* detections;
+- **subpix+cC** (the simple baseline): plain ``cv2.calibrateCamera`` on SB + cornerSubPix
+  detections without the symmetry refinement;
 - **SB-accuracy**: plain ``cv2.calibrateCamera`` on ``findChessboardCornersSB(CALIB_CB_ACCURACY)``
   detections (what the issue suggested), to show the detection difference.
+The detection error against the renderer's exact corners (px rms) is printed per method.
 
 Printed per set: focal error (%), principal-point error (px), model error (px, max over the
 image of the distance between true and estimated projections after aligning a small camera
@@ -23,9 +27,10 @@ Cameras: "wide" = 1280x1024, 5.2 um, 8 mm lens (f = 1538 px), distortion k1 -0.2
 ``CameraModel.paper_default()`` (25 mm lens, f = 4808 px, 15 deg field of view). Every set
 counts for the verdict; a set that misses a bar is printed as FAIL with the reason. With the
 narrow paper lens the principal point is nearly interchangeable with the tangential
-coefficients and a camera rotation: the solver's own 1-sigma of the principal point is printed
-next to its error, and when 2 sigma exceeds the 0.5 px bar the FAIL says that the bar is beyond
-what these views can identify (the model-error column shows that the projections still agree).
+coefficients and a camera rotation, so its 1-sigma scales with the corner noise: with
+cornerSubPix alone (0.034-0.043 px rms of pixel locking) it is 0.6-0.9 px and the 0.5 px bar
+was missed; the symmetry refinement (0.007-0.013 px) brings it to 0.15-0.31 px. The solver's
+own 1-sigma is printed next to the error; a PASS whose 2-sigma exceeds the bar says so.
 One extra set ("random poses") repeats the 25-view paper set with the old random pose sampler
 (tilt 15-50 deg, 55-90 % fill) to show what the pose design buys.
 """
@@ -80,12 +85,19 @@ def make_set(cam: CameraModel, spec, n: int, sigma: float, blur: float, seed: in
     else:  # the earlier sampler, for comparison
         poses = random_board_poses(cam, spec, n, rng, tilt_deg=(15.0, 50.0),
                                    distance_mm=default_distance_range(cam, spec, (0.55, 0.9)))
-    imgs = []
+    imgs, truth = [], []
     for T in poses:
-        img, _ = render_board(cam, T, spec, rng=rng, read_noise_dn=sigma, blur_sigma_px=blur,
-                              background="room", hand=True, light_gradient=0.3, light_angle_rad=rng.uniform(0, 6.28))
+        img, tr = render_board(cam, T, spec, rng=rng, read_noise_dn=sigma, blur_sigma_px=blur,
+                               background="room", hand=True, light_gradient=0.3, light_angle_rad=rng.uniform(0, 6.28))
         imgs.append(img)
-    return imgs
+        truth.append(tr["corners_px"])
+    return imgs, truth
+
+
+def detection_rms_px(dets, truth) -> float:
+    """RMS (px) of detected minus exact corner positions over the found views."""
+    sq = [((d.image_points - t[d.point_ids]) ** 2).sum(axis=1) for d, t in zip(dets, truth) if d.found]
+    return float(np.sqrt(np.concatenate(sq).mean())) if sq else float("nan")
 
 
 def _errors(true: CameraModel, K: np.ndarray, dist: np.ndarray) -> tuple[float, float, float]:
@@ -133,7 +145,8 @@ def main(argv: list[str]) -> int:
         [(15, 1.0, 0.7, "designed"), (15, 3.0, 1.0, "designed"), (25, 1.0, 0.7, "designed"), (25, 3.0, 1.0, "designed")]
     rows = []
     failed_sets: list[str] = []
-    det_times = []
+    det_times: list[float] = []
+    det_sub_times: list[float] = []
     pp_summary = []
     for cam_name in args.cameras.split(","):
         make_cam, target = CAMERAS[cam_name]
@@ -143,7 +156,7 @@ def main(argv: list[str]) -> int:
         if cam_name == "paper" and not args.quick and not args.no_compare:
             cam_sets.append((25, 1.0, 0.7, "random"))
         for si, (n, sigma, blur, design) in enumerate(cam_sets):
-            imgs = make_set(cam, spec, n, sigma, blur, seed=100 + si % len(sets), design=design)
+            imgs, truth = make_set(cam, spec, n, sigma, blur, seed=100 + si % len(sets), design=design)
             dets = [detect_target(im, spec, name=f"v{k:02d}") for k, im in enumerate(imgs)]
             det_times.append(best_time(lambda: detect_target(imgs[0], spec), repeat=7))
             res = calibrate_intrinsics(dets, model="standard")
@@ -152,20 +165,28 @@ def main(argv: list[str]) -> int:
             pp_sd = float(np.hypot(res.std_intrinsics.get("cx", 0), res.std_intrinsics.get("cy", 0)))
             f_sd = 100 * res.std_intrinsics.get("fx", 0) / res.camera.K[0, 0]
             label = f"{cam_name} {n}v {sigma:g}DN b{blur:g}" + (" random poses" if design == "random" else "")
-            rows.append((label, "weldscope", f_e, f_sd, pp_e, pp_sd, m_e, res.rms_px,
+            rows.append((label, "weldscope", detection_rms_px(dets, truth), f_e, f_sd, pp_e, pp_sd, m_e, res.rms_px,
                          res.holdout_rms_px if res.holdout_rms_px is not None else float("nan"), t_solve,
                          f"{sum(d.found for d in dets)}/{n}"))
             rms_b, Kb, db = plain_calibrate(dets, cam.size)
             t_b = best_time(lambda: plain_calibrate(dets, cam.size), repeat=3)
             fb, ppb, mb = _errors(cam, Kb, db)
-            rows.append(("", "calibrateCamera", fb, float("nan"), ppb, float("nan"), mb, rms_b, float("nan"), t_b, ""))
+            rows.append(("", "calibrateCamera", detection_rms_px(dets, truth), fb, float("nan"), ppb, float("nan"), mb,
+                         rms_b, float("nan"), t_b, ""))
+            dets_sub = [detect_target(im, spec, refine="subpix") for im in imgs]
+            det_sub_times.append(best_time(lambda: detect_target(imgs[0], spec, refine="subpix"), repeat=7))
+            rms_s, Ks, ds = plain_calibrate(dets_sub, cam.size)
+            fs, pps, ms = _errors(cam, Ks, ds)
+            rows.append(("", "subpix+cC", detection_rms_px(dets_sub, truth), fs, float("nan"), pps, float("nan"), ms,
+                         rms_s, float("nan"), float("nan"), f"{sum(d.found for d in dets_sub)}/{n}"))
             if design == "designed":
                 dets_acc = [detect_target(im, spec, refine="sb_accuracy") for im in imgs]
                 if sum(d.found for d in dets_acc) >= 3:
                     rms_a, Ka, da = plain_calibrate(dets_acc, cam.size)
                     fa, ppa, ma = _errors(cam, Ka, da)
-                    rows.append(("", "SB-accuracy+cC", fa, float("nan"), ppa, float("nan"), ma, rms_a, float("nan"),
-                                 float("nan"), f"{sum(d.found for d in dets_acc)}/{n}"))
+                    rows.append(("", "SB-accuracy+cC", detection_rms_px(dets_acc, truth), fa, float("nan"), ppa,
+                                 float("nan"), ma, rms_a, float("nan"), float("nan"),
+                                 f"{sum(d.found for d in dets_acc)}/{n}"))
             fails = verdict(f_e, pp_e, pp_sd, res.rms_px, n, t_solve)
             if res.problems:
                 fails.append("the solve was flagged implausible: " + res.problems[0])
@@ -180,21 +201,21 @@ def main(argv: list[str]) -> int:
                   + ("PASS" + luck if not fails else "FAIL: " + "; ".join(fails))
                   + (" [comparison only, not counted]" if design == "random" else ""), flush=True)
     print()
-    print(table(rows, ("set", "method", "focal err %", "focal 1-sigma %", "pp err px", "pp 1-sigma px", "model err px",
+    print(table(rows, ("set", "method", "detect rms px", "focal err %", "focal 1-sigma %", "pp err px", "pp 1-sigma px", "model err px",
                        "RMS px", "held-out px", "solve s", "views")))
     print()
     det_ok = max(det_times) <= BAR_DETECT_S
-    print(f"detection of one 1280x1024 view (SB + cornerSubPix): best {1000 * min(det_times):.0f} ms, "
-          f"worst set {1000 * max(det_times):.0f} ms (bar {1000 * BAR_DETECT_S:.0f} ms) -> {'PASS' if det_ok else 'FAIL'}; "
-          "timings best-of-N on a shared, loaded machine")
+    print(f"detection of one 1280x1024 view (SB + cornerSubPix + symmetry refinement): best "
+          f"{1000 * min(det_times):.0f} ms, worst set {1000 * max(det_times):.0f} ms (bar {1000 * BAR_DETECT_S:.0f} ms) -> "
+          f"{'PASS' if det_ok else 'FAIL'}; without the symmetry refinement {1000 * min(det_sub_times):.0f}-"
+          f"{1000 * max(det_sub_times):.0f} ms; timings best-of-N on a shared machine")
     worst_sd = max((sd for lab, _e, sd in pp_summary if lab.startswith("paper")), default=None)
     if worst_sd is not None:
         best_sd = min(sd for lab, _e, sd in pp_summary if lab.startswith("paper"))
         print(f"principal point of the 25 mm paper lens (15 deg field): the solver's own 1-sigma is "
               f"{best_sd:.2f}-{worst_sd:.2f} px on these 15-25 view sets (2-sigma {2 * best_sd:.2f}-{2 * worst_sd:.2f} px "
-              f"vs the {BAR_PP_PX} px bar). Where 2-sigma exceeds the bar, the bar is at or beyond what the views "
-              "can identify: the pp trades off against p1/p2 and the board rotations (model err column: the "
-              "projections still agree).")
+              f"vs the {BAR_PP_PX} px bar); it scales with the corner noise (detect rms column), because the pp "
+              "trades off against p1/p2 and the board rotations.")
     ok = not failed_sets and det_ok
     print(f"bars: focal <= {BAR_FOCAL_PCT} %, pp <= {BAR_PP_PX} px, RMS <= {BAR_RMS_PX} px, 25-view solve <= "
           f"{BAR_SOLVE_S:g} s, detection <= {1000 * BAR_DETECT_S:.0f} ms: "

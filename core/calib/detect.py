@@ -6,10 +6,14 @@ with the origin at the top-left pixel centre) and the matching board-frame objec
 
 Chessboards: ``cv2.findChessboardCornersSB`` finds and orders the grid (on a 2x downscaled copy
 of large images first, which is faster and as robust), then ``cv2.cornerSubPix`` refines every
-corner at full resolution with a window sized to the local square size. On this project's
-simulator, SB's own ``CALIB_CB_ACCURACY`` refinement was 2-10x *less* accurate than this and
-4x slower (0.05-0.45 px vs 0.01-0.05 px rms, see ``bench camera``); it stays available as
-``refine="sb_accuracy"``.
+corner at full resolution with a window sized to the local square size, and
+``core.calib.corner_refine.refine_symmetric`` finishes it by point symmetry (cubic-spline
+sampling, no pixel locking): on the simulator 0.007-0.013 px rms against 0.034-0.043 px for
+cornerSubPix alone (``refine="subpix"``), for ~35 ms per 108-corner view. SB's own
+``CALIB_CB_ACCURACY`` refinement was 2-10x *less* accurate than cornerSubPix and 4x slower
+(0.05-0.45 px, see ``bench camera``); it stays available as ``refine="sb_accuracy"``. ChArUco
+corners get the same two refinements, with windows that stay inside the white gap between
+the markers. Live preview (``fast=True``) stops after cornerSubPix.
 
 Point order is canonical: the board is seen from its printed side (x along rows, y along
 columns, handedness checked in the image), and for chessboards with an even x odd number of
@@ -33,11 +37,18 @@ import cv2
 import numpy as np
 
 from calibration_targets.spec import TargetSpec
+from core.calib.corner_refine import refine_symmetric
 from core.errors import InputError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+
+#: Corner refinement choices of ``detect_target``.
+REFINE_CHOICES = ("symmetric", "subpix", "sb_accuracy", "none")
+
+#: Symmetric-refinement window radius as a fraction of the smallest corner spacing, and its px range.
+_SYMMETRIC_HALF_REL, _SYMMETRIC_HALF_PX = 0.3, (3, 20)
 
 
 # =========================================================================== result
@@ -137,6 +148,15 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return cv2.convertScaleAbs(img, alpha=255.0 / max(top, 1.0))
 
 
+def to_gray_float(image: np.ndarray) -> np.ndarray:
+    """Grey float32 copy at the image's full bit depth (for sub-pixel refinement of 16-bit images)."""
+    img = np.asarray(image)
+    if img.ndim == 3:
+        code = {1: None, 4: cv2.COLOR_BGRA2GRAY}.get(img.shape[2], cv2.COLOR_BGR2GRAY)
+        img = img[..., 0] if code is None else cv2.cvtColor(img, code)
+    return img.astype(np.float32)
+
+
 def image_size_of(image: np.ndarray) -> tuple[int, int]:
     h, w = image.shape[:2]
     return (int(w), int(h))
@@ -147,7 +167,7 @@ def detect_target(
     image: np.ndarray,
     spec: TargetSpec,
     fast: bool = False,
-    refine: str = "subpix",
+    refine: str = "symmetric",
     name: str = "",
     diagnose: bool = False,
 ) -> Detection:
@@ -155,21 +175,26 @@ def detect_target(
 
     Args:
         fast: live-preview mode: search on a copy downscaled to <= 640 px, no exhaustive retry;
-            points are still refined at full resolution (good to ~0.1 px).
-        refine: chessboards: "subpix" (default, cornerSubPix with an adaptive window) or
-            "sb_accuracy" (findChessboardCornersSB's CALIB_CB_ACCURACY) or "none".
+            points are refined at full resolution by cornerSubPix only (good to ~0.1 px).
+        refine: chessboards and ChArUco: "symmetric" (default: cornerSubPix, then the
+            point-symmetry refinement of ``core.calib.corner_refine``), "subpix" (cornerSubPix
+            with an adaptive window only); chessboards also "sb_accuracy"
+            (findChessboardCornersSB's CALIB_CB_ACCURACY) or "none".
         diagnose: on failure, look for a board of a neighbouring size to explain the usual
             inner-corners-vs-squares mistake (slower; use for files, not live video).
     """
     t0 = time.perf_counter()
     grey = to_gray8(image)
     size = image_size_of(grey)
+    if refine not in REFINE_CHOICES:
+        raise ValueError(f"refine must be one of {', '.join(REFINE_CHOICES)}, not {refine!r}")
+    fine = None if fast or refine != "symmetric" else to_gray_float(image)
     if spec.kind == "chessboard":
-        det = _detect_chessboard(grey, spec, fast, refine)
+        det = _detect_chessboard(grey, spec, fast, refine, fine)
         if not det.found and diagnose:
             det.message = diagnose_chessboard(grey, spec)
     elif spec.kind == "charuco":
-        det = _detect_charuco(grey, spec)
+        det = _detect_charuco(grey, spec, fine)
     else:
         det = _detect_circles(grey, spec, fast)
         if not det.found and diagnose:
@@ -233,7 +258,18 @@ def refine_corners(grey: np.ndarray, pts: np.ndarray, cols: int, rows: int) -> n
     return refined
 
 
-def _detect_chessboard(grey: np.ndarray, spec: TargetSpec, fast: bool, refine: str) -> Detection:
+def refine_corners_symmetric(fine: np.ndarray, pts: np.ndarray, spacing_px: float,
+                             half_rel: float = _SYMMETRIC_HALF_REL,
+                             half_range: tuple[int, int] = _SYMMETRIC_HALF_PX) -> np.ndarray:
+    """Point-symmetry refinement (``core.calib.corner_refine``) with a window of ``half_rel`` x
+    the corner spacing (px); corners it cannot refine keep their input position."""
+    half = int(np.clip(round(half_rel * spacing_px), *half_range))
+    refined, _ok = refine_symmetric(fine, pts, half)
+    return refined
+
+
+def _detect_chessboard(grey: np.ndarray, spec: TargetSpec, fast: bool, refine: str,
+                       fine: np.ndarray | None = None) -> Detection:
     pattern = spec.pattern_size
     size = image_size_of(grey)
     base = cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -260,8 +296,10 @@ def _detect_chessboard(grey: np.ndarray, spec: TargetSpec, fast: bool, refine: s
             f"no chessboard with {spec.cols} x {spec.rows} inner corners found (check that the whole "
             "board and its white border are in view, sharp and evenly lit)",
         )
-    if refine == "subpix" or (fast and refine != "none"):
+    if refine in ("symmetric", "subpix") or (fast and refine != "none"):
         pts = refine_corners(grey, pts, spec.cols, spec.rows)
+        if fine is not None:
+            pts = refine_corners_symmetric(fine, pts, _grid_spacing_px(pts, spec.cols, spec.rows))
     pts, ambiguous = canonical_chessboard_order(grey, pts, spec)
     ids = np.arange(spec.n_points)
     return Detection(True, pts, spec.object_points(), ids, size, orientation_ambiguous=ambiguous)
@@ -399,7 +437,7 @@ def _charuco_detector(spec: TargetSpec):
 MIN_CHARUCO_CORNERS = 6
 
 
-def _detect_charuco(grey: np.ndarray, spec: TargetSpec) -> Detection:
+def _detect_charuco(grey: np.ndarray, spec: TargetSpec, fine: np.ndarray | None = None) -> Detection:
     size = image_size_of(grey)
     board, detector = _charuco_detector(spec)
     corners, ids, marker_corners, marker_ids = detector.detectBoard(grey)
@@ -427,6 +465,8 @@ def _detect_charuco(grey: np.ndarray, spec: TargetSpec) -> Detection:
                                _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
     moved = np.linalg.norm(refined - pts, axis=1) > spacing_px / 3
     refined[moved] = pts[moved]
+    if fine is not None:
+        refined, _ok = refine_symmetric(fine, refined, max(2, half))
     order = np.argsort(ids)
     ids, refined = ids[order], refined[order]
     obj = spec.object_points()[ids]
