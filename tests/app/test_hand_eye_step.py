@@ -235,3 +235,18 @@ def test_camera_calibration_of_another_size_is_refused(qtbot, page, env):
     page.capture()
     qtbot.waitUntil(lambda: not page._busy(), timeout=20000)
     assert len(page.captures) == 1 and "1920x1080" in page.status_label.text()
+
+
+def test_failed_task_frees_the_page_and_says_why(qtbot, page, tmp_path):
+    """A pose file that does not exist: the worker's error reaches the status line (and the main
+    window's status bar) in technician words, the progress bar is reset, the controls are usable."""
+    shown = []
+    page.context.status_message.connect(shown.append)
+    page.progress.setValue(40)
+    missing = tmp_path / "poses.csv"
+    page.import_session(str(missing), str(tmp_path))
+    qtbot.waitUntil(lambda: page._task is None, timeout=20000)
+    text = page.status_label.text()
+    assert str(missing) in text and "Unexpected" not in text and shown[-1] == text
+    assert "e0483b" in page.status_label.styleSheet()
+    assert page.progress.value() == 0 and not page._busy() and page.capture_button.isEnabled() and not page.captures

@@ -180,3 +180,18 @@ def test_live_source_preview(qtbot, page, env):
     qtbot.waitUntil(lambda: page._preview_key == ("live", 0) and not page._preview_running(), timeout=30000)
     text = [o.text for o in page.image_view.overlays() if type(o).__name__ == "Text"]
     assert "no laser line" in text[0]
+
+
+def test_failed_task_frees_the_page_and_says_why(qtbot, page, env):
+    """A folder that does not exist: the worker's error reaches the status line in technician words,
+    the task slot is free again and the controls are usable."""
+    page.source_combo.setCurrentText("Image folder")
+    cam = env / "camera.json"
+    cam.write_text(json.dumps({"schema_version": 1, "kind": "camera_intrinsics", **page._ensure_scene().camera.to_dict()}))
+    page.context.set_calibration("camera", cam)
+    missing = env / "no_such_folder"
+    page.load_folder(missing)
+    qtbot.waitUntil(lambda: page._task is None, timeout=20000)
+    assert f"The image folder {missing} does not exist." == page.status_label.text()
+    assert "ff6b6b" in page.status_label.styleSheet() and "Unexpected" not in page.status_label.text()
+    assert not page._busy() and page.folder_button.isEnabled() and not page.observations

@@ -12,6 +12,9 @@ writes the versioned hand-eye JSON and marks the step done.
 With the simulated source ("sim..." or the "Simulated robot cell" image source) the page drives
 its own ``core.sim.hand_eye_scene`` robot: selecting a requested pose jogs the virtual robot
 there, and its virtual controller answers the pose requests.
+
+The plumbing shared with the other board-pose page (tasks, camera resolution, 3-D view, save) is
+in ``app.calibrate.pose_capture_page.PoseCapturePage``.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QDoubleSpinBox, QFi
                                QPushButton, QScrollArea, QSizePolicy, QSplitter, QTableWidget, QTableWidgetItem,
                                QTabWidget, QVBoxLayout, QWidget)
 
+from app.calibrate.pose_capture_page import PoseCapturePage
 from app.registry import CalibrationStep
 from app.workers import run_task
 from core.calib import pose_diversity as pdv
@@ -93,38 +97,28 @@ def _torch_offset_task(image: np.ndarray, camera, T_flange_cam, T_flange_tcp, tr
 
 
 # ----------------------------------------------------------------------------- page
-class HandEyePage(QWidget):
+class HandEyePage(PoseCapturePage):
     """The hand-eye wizard page (see the module docstring)."""
 
+    calibration_kind = "hand_eye"
+    status_error_style = "QLabel { color: #e0483b; font-weight: 600; }"
+    status_to_main_window = True
+
     def __init__(self, context: Any, parent: QWidget | None = None, sim_supersample: int = 2) -> None:
-        super().__init__(parent)
+        super().__init__(context, parent)
         self.setObjectName("handEyePage")
-        self.context = context
         self.sim_supersample = sim_supersample
         self.requests = pdv.plan_requests(12)
         self.captures: list[Capture] = []
         self.result = None
         self.torch_result = None
-        self.scene = None
-        self.spec = None
-        self.camera = None
-        self.camera_note = ""
-        self._latest_frame = None
-        self._task = None
-        self._preview_task = None
         self._preview_pending: int | None = None
-        self._scene3d = None
-        self.saved_path: Path | None = None
         self.imported_from: str | None = None  #: pose file of an imported session (the table then lists its rows)
         self._build()
         self._load_target()
-        sim = str(getattr(context, "source_spec", "sim")).startswith("sim")
-        self.image_source.setCurrentIndex(0 if sim else 1)
+        self.image_source.setCurrentIndex(0 if self._starts_on_sim() else 1)
         self._on_image_source()
-        if hasattr(context, "frame_arrived"):
-            context.frame_arrived.connect(self._on_frame)
-        if hasattr(context, "calibration_changed"):
-            context.calibration_changed.connect(self._on_calibration_changed)
+        self._connect_context()
         self._refresh()
         self.request_table.selectRow(0)
 
@@ -238,12 +232,8 @@ class HandEyePage(QWidget):
         self.tabs = QTabWidget()
         self.image_view = ImageView(placeholder="No image yet: select a requested pose")
         self.tabs.addTab(self.image_view, "Camera")
-        self.view3d_holder = QWidget()
-        QVBoxLayout(self.view3d_holder).setContentsMargins(0, 0, 0, 0)
-        self.view3d_label = QLabel("Solve to see the robot base, flange poses, camera frustums and the board.")
-        self.view3d_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
-        self.view3d_holder.layout().addWidget(self.view3d_label)
-        self.tabs.addTab(self.view3d_holder, "3-D view")
+        self.tabs.addTab(self._build_view3d_holder("Solve to see the robot base, flange poses, camera frustums and "
+                                                   "the board."), "3-D view")
         self.tabs.addTab(self._build_torch_tab(), "Laser line")
         self.tabs.setTabToolTip(2, "Where the laser line lies behind the torch tip")
         self.tabs.setMinimumWidth(460)
@@ -449,15 +439,6 @@ class HandEyePage(QWidget):
     def fmt(self) -> str:
         return self.format_combo.currentText()
 
-    def _status(self, text: str, error: bool = False) -> None:
-        self.status_label.setText(text)
-        self.status_label.setStyleSheet("QLabel { color: #e0483b; font-weight: 600; }" if error else "")
-        if hasattr(self.context, "status_message"):
-            try:
-                self.context.status_message.emit(text)
-            except RuntimeError:
-                pass
-
     def _ensure_scene(self) -> None:
         if self.scene is None:
             from core.sim.hand_eye_scene import make_hand_eye_scene
@@ -470,11 +451,9 @@ class HandEyePage(QWidget):
         self.scene.controller.fmt = self.fmt
 
     def _resolve_camera(self) -> None:
-        cam = None
-        try:
-            cam = self.context.load_camera() if hasattr(self.context, "load_camera") else None
-        except Exception as exc:  # noqa: BLE001
-            self._status(f"The camera calibration cannot be read: {exc}", error=True)
+        cam, err = self._load_saved_camera()
+        if err is not None:
+            self._status(f"The camera calibration cannot be read: {err}", error=True)
         if cam is None and self.is_sim:
             self._ensure_scene()
             cam = self.scene.camera
@@ -558,13 +537,10 @@ class HandEyePage(QWidget):
         self._resolve_camera()
         self._refresh()
 
-    def _on_calibration_changed(self, kind: str) -> None:
-        if kind == "camera":
-            self._resolve_camera()
-            if self.captures or self.result is not None:
-                self._status("The camera calibration changed: its image size is checked at the next capture and "
-                             "solve; solve again before saving.")
-            self._refresh()
+    def _camera_changed(self) -> None:
+        if self.captures or self.result is not None:
+            self._status("The camera calibration changed: its image size is checked at the next capture and "
+                         "solve; solve again before saving.")
 
     def _on_pose_source(self, *_: Any) -> None:
         i = self.pose_source.currentIndex()
@@ -614,9 +590,6 @@ class HandEyePage(QWidget):
     def _on_tab(self, index: int) -> None:
         if index == 1 and self.result is not None:
             self._draw_3d()
-
-    def _busy(self) -> bool:
-        return self._task is not None and self._task.running
 
     @property
     def setup(self) -> str:
@@ -964,45 +937,22 @@ class HandEyePage(QWidget):
             self._status("Cancelling…")
 
     # ------------------------------------------------------------------ tasks
-    def _start(self, fn, *args, on_done=None, **kwargs) -> None:
-        self._task = run_task(self, fn, *args, on_done=lambda r: self._task_done(r, on_done), on_error=self._task_error,
-                              on_progress=lambda f, t: self.progress.setValue(int(100 * f)), **kwargs)
-        self._refresh()
-
-    def _task_done(self, r: Any, cb) -> None:
-        self._task = None
-        if cb is not None:
-            cb(r)
-        self._refresh()
+    def _task_progress(self, fraction: float, text: str) -> None:
+        self.progress.setValue(int(100 * fraction))
 
     def _task_error(self, exc: BaseException, tb: str) -> None:
-        from core.errors import WeldscopeError
-
-        self._task = None
         self.progress.setValue(0)
-        self._status(str(exc) if isinstance(exc, WeldscopeError) else f"Unexpected error: {exc!r}", error=True)
-        self._refresh()
+        super()._task_error(exc, tb)
 
     # ------------------------------------------------------------------ 3-D view
     def _draw_3d(self) -> None:
         if self.result is None:
             return
-        try:
-            from widgets.scene3d import Scene3D
-            import pyvista as pv
-        except Exception as exc:  # noqa: BLE001 - no 3-D on this machine
-            self.view3d_label.setText(f"3-D view unavailable: {exc}")
+        s = self._ensure_scene3d(self.splitter)
+        if s is None:
             return
-        if self._scene3d is None:
-            sizes = self.splitter.sizes()
-            self._scene3d = Scene3D()
-            # The VTK widget's size hint is large: without this the splitter squeezes the centre.
-            self._scene3d.setMinimumSize(200, 200)
-            self._scene3d.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Ignored)
-            self.view3d_label.hide()
-            self.view3d_holder.layout().addWidget(self._scene3d)
-            self.splitter.setSizes(sizes)
-        s = self._scene3d
+        import pyvista as pv
+
         res = self.result
         eye_in_hand = res.setup == "eye-in-hand"
         Tb = [c.T_base_flange for c in self.captures]
@@ -1099,9 +1049,6 @@ class HandEyePage(QWidget):
             return None
 
     # ------------------------------------------------------------------ save
-    def default_path(self) -> Path:
-        return Path(self.context.data_dir) / "calibrations" / "hand_eye.json"
-
     def _save_anyway(self) -> None:
         """Save a result marked not trustworthy, after an explicit confirmation."""
         if self.result is None or self.result.acceptable:
@@ -1128,7 +1075,7 @@ class HandEyePage(QWidget):
         if not self.result.acceptable and not confirmed_untrusted:
             self._status("Not saved: the result is not trustworthy. " + " ".join(self.result.problems), error=True)
             return None
-        p = Path(path) if path is not None else self.default_path()
+        p = self._save_path(path)
         T_tcp = getattr(self, "_torch_T", None)
         doc = result_to_dict(
             self.result, self.camera, pose_format=self.fmt,
@@ -1137,14 +1084,8 @@ class HandEyePage(QWidget):
             torch_offset=None if self.torch_result is None else dict(self.torch_result.to_dict(), plate_offset_mm=self.plate_spin.value(),
                                                                     speed_mm_s=self.speed_spin.value()),
         )
-        try:
-            save_hand_eye(p, doc)
-        except OSError as exc:
-            self._status(f"Cannot write {p}: {exc}", error=True)
+        if not self._write_calibration(p, save_hand_eye, doc):
             return None
-        self.saved_path = p
-        if hasattr(self.context, "set_calibration"):
-            self.context.set_calibration("hand_eye", p)
         msg = f"Saved {p}."
         if not self.result.acceptable:
             msg += " It is marked not trustworthy."
@@ -1153,14 +1094,6 @@ class HandEyePage(QWidget):
                     "used): calibrate the camera, then redo hand-eye.")
         self._status(msg, error=not self.result.acceptable)
         return p
-
-    def closeEvent(self, event) -> None:  # noqa: N802
-        for t in (self._task, self._preview_task):
-            if t is not None:
-                t.stop(3000)
-        if self._scene3d is not None:
-            self._scene3d.close()
-        super().closeEvent(event)
 
 
 # ----------------------------------------------------------------------------- helpers

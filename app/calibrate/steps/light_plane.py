@@ -16,6 +16,9 @@ While no pose is selected (before the first capture, after Clear, or after "Prev
 is a preview of what a capture would give, computed in a worker: the next simulated pose, or the
 live frames as they arrive with the overlay (board outline, line points, a message) of the
 latest processed frame, at most one per PREVIEW_INTERVAL_S.
+
+The plumbing shared with the other board-pose page (tasks, camera resolution, 3-D view, save) is
+in ``app.calibrate.pose_capture_page.PoseCapturePage``.
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QFileDialog, QGroupBox, QHBoxLayout, QHeaderView, QLabel,
                                QPushButton, QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
+from app.calibrate.pose_capture_page import PoseCapturePage, error_text
 from app.registry import CalibrationStep
 from app.workers import run_task
 from widgets.image_view import ImageView, Points, Polyline, Text
@@ -110,40 +114,28 @@ def _fit(observations):
 
 
 # ----------------------------------------------------------------------------- page
-class LightPlanePage(QWidget):
+class LightPlanePage(PoseCapturePage):
     """The light-plane wizard page (see the module docstring)."""
 
+    calibration_kind = "light_plane"
+
     def __init__(self, context: Any, parent: QWidget | None = None, sim_poses: int = 8) -> None:
-        super().__init__(parent)
+        super().__init__(context, parent)
         self.setObjectName("lightPlanePage")
-        self.context = context
         self.sim_poses = sim_poses
         self.observations: list = []
         self.images: list[tuple[np.ndarray, np.ndarray]] = []  # (laser image, all stripe uv) per observation
         self.fit = None
         self.fit_error = ""
-        self.scene = None
-        self.spec = None
-        self.camera = None
-        self.camera_note = ""
-        self.saved_path: Path | None = None
-        self._task = None
-        self._latest_frame = None
         self._pending_board = None
-        self._scene3d = None
-        self._preview_task = None
         self._preview_result = None   # dict from _preview, for the view shown when no pose is selected
         self._preview_key = None      # what the preview shows: ("sim", k) or ("live", frame index)
         self._capture_after_preview = False
         self._last_preview_t = 0.0
         self._build()
-        sim = str(getattr(context, "source_spec", "sim")).startswith("sim")
-        self.source_combo.setCurrentIndex(0 if sim else 1)
+        self.source_combo.setCurrentIndex(0 if self._starts_on_sim() else 1)
         self._on_source()
-        if hasattr(context, "frame_arrived"):
-            context.frame_arrived.connect(self._on_frame)
-        if hasattr(context, "calibration_changed"):
-            context.calibration_changed.connect(self._on_calibration_changed)
+        self._connect_context()
         self._refresh()
         self._request_preview()
 
@@ -210,13 +202,8 @@ class LightPlanePage(QWidget):
         right = QWidget()
         rl = QVBoxLayout(right)
         rl.setContentsMargins(0, 0, 0, 0)
-        self.view3d_holder = QWidget()
-        QVBoxLayout(self.view3d_holder).setContentsMargins(0, 0, 0, 0)
-        self.view3d_label = QLabel("The 3-D view shows the line points and the fitted plane from two poses on.")
-        self.view3d_label.setWordWrap(True)
-        self.view3d_label.setAlignment(Qt.AlignmentFlag.AlignCenter)
-        self.view3d_holder.layout().addWidget(self.view3d_label)
-        rl.addWidget(self.view3d_holder, 3)
+        rl.addWidget(self._build_view3d_holder("The 3-D view shows the line points and the fitted plane from two "
+                                               "poses on.", word_wrap=True), 3)
         res = QGroupBox("Light plane")
         resl = QVBoxLayout(res)
         self.result_label = QLabel("No plane yet.")
@@ -252,16 +239,8 @@ class LightPlanePage(QWidget):
     def is_sim(self) -> bool:
         return self.source_combo.currentText() == SOURCES[0]
 
-    def _busy(self) -> bool:
-        """A capture or fit is running (the preview runs beside them)."""
-        return self._task is not None and self._task.running
-
     def _preview_running(self) -> bool:
         return self._preview_task is not None and self._preview_task.running
-
-    def _status(self, text: str, error: bool = False) -> None:
-        self.status_label.setText(text)
-        self.status_label.setStyleSheet("color: #ff6b6b;" if error else "")
 
     def _on_source(self) -> None:
         if self.is_sim:
@@ -285,11 +264,8 @@ class LightPlanePage(QWidget):
         self._preview_result = None
         self._preview_key = None
 
-    def _on_calibration_changed(self, kind: str) -> None:
-        if kind == "camera":
-            self._resolve_camera()
-            self._status(self.camera_note, error=self.camera is None)
-            self._refresh()
+    def _camera_changed(self) -> None:
+        self._status(self.camera_note, error=self.camera is None)
 
     def _ensure_scene(self):
         if self.scene is None:
@@ -299,11 +275,9 @@ class LightPlanePage(QWidget):
         return self.scene
 
     def _resolve_camera(self) -> None:
-        cam = None
-        try:
-            cam = self.context.load_camera() if hasattr(self.context, "load_camera") else None
-        except Exception as exc:  # noqa: BLE001 - a damaged file is reported, not fatal
-            self.camera_note = f"camera calibration unreadable: {exc}"
+        cam, err = self._load_saved_camera()
+        if err is not None:
+            self.camera_note = f"camera calibration unreadable: {err}"
         if cam is not None:
             self.camera = cam
             self.camera_note = f"camera: {self.context.calibration_path('camera')}"
@@ -359,7 +333,7 @@ class LightPlanePage(QWidget):
             return
         if not self.isVisible():  # another page or workspace is shown: no background work (showEvent asks again)
             return
-        if self._task is not None and self._task.running:
+        if self._busy():
             return
         if self.is_sim:
             scene = self._ensure_scene()
@@ -452,8 +426,7 @@ class LightPlanePage(QWidget):
                 self._observed(pr["result"])
                 return
             self._status(f"Rendering and measuring {name}…")
-            self._task = run_task(self, _sim_observe, scene, k, self.camera, name,
-                                  on_done=self._observed, on_error=self._task_error)
+            self._start(_sim_observe, scene, k, self.camera, name, on_done=self._observed)
         else:
             fr = self._latest_frame
             if fr is None:
@@ -470,17 +443,13 @@ class LightPlanePage(QWidget):
                     board = img
                 self._pending_board = None
             name = f"live pose {len(self.observations) + 1}" + (" (pair)" if board is not None else "")
-            self._task = run_task(self, _observe, self.camera, self.spec, fr.image.copy(), board, name,
-                                  on_done=self._observed, on_error=self._task_error)
-        self._refresh()
+            self._start(_observe, self.camera, self.spec, fr.image.copy(), board, name, on_done=self._observed)
 
     def load_folder(self, folder: str | Path) -> None:
         if self._busy() or self.camera is None or self.spec is None:
             return
         self._status(f"Reading {folder}…")
-        self._task = run_task(self, _folder_observe, self.camera, self.spec, str(folder),
-                              on_done=self._folder_done, on_error=self._task_error)
-        self._refresh()
+        self._start(_folder_observe, self.camera, self.spec, str(folder), on_done=self._folder_done)
 
     def _pick_folder(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Folder of light-plane images")
@@ -488,6 +457,7 @@ class LightPlanePage(QWidget):
             self.load_folder(d)
 
     def _observed(self, result) -> None:
+        """A capture's result, from its task or from the preview that measured the same view."""
         obs, uv_all, image = result
         self._task = None
         self.observations.append(obs)
@@ -498,7 +468,6 @@ class LightPlanePage(QWidget):
 
     def _folder_done(self, result) -> None:
         items, failures = result
-        self._task = None
         for obs, uv_all, image in items:
             self.observations.append(obs)
             self.images.append((image, uv_all))
@@ -507,13 +476,6 @@ class LightPlanePage(QWidget):
             msg += " Not used: " + "; ".join(str(m) for m in failures.values())
         self._status(msg, error=bool(failures) and not items)
         self._after_change(select=len(self.observations) - 1)
-
-    def _task_error(self, exc, tb) -> None:
-        from core.errors import WeldscopeError
-
-        self._task = None
-        self._status(str(exc) if isinstance(exc, WeldscopeError) else f"Unexpected error: {exc!r}", error=True)
-        self._refresh()
 
     def remove_selected(self) -> None:
         rows = sorted({i.row() for i in self.pose_table.selectedIndexes()}, reverse=True)
@@ -553,11 +515,9 @@ class LightPlanePage(QWidget):
     def fit_plane(self) -> None:
         if self._busy():
             return
-        self._task = run_task(self, _fit, list(self.observations), on_done=self._fit_done, on_error=self._fit_failed)
-        self._refresh()
+        self._start(_fit, list(self.observations), on_done=self._fit_done, on_error=self._fit_failed)
 
     def _fit_done(self, fit) -> None:
-        self._task = None
         self.fit = fit
         n = fit.plane.normal
         self.result_label.setText(
@@ -572,15 +532,11 @@ class LightPlanePage(QWidget):
         self._request_preview()
 
     def _fit_failed(self, exc, tb) -> None:
-        from core.errors import WeldscopeError
-
-        self._task = None
         self.fit = None
         self.fit_error = str(exc)
         self.result_label.setText("No plane.")
-        self.warning_label.setText("⚠ " + (str(exc) if isinstance(exc, WeldscopeError) else f"Unexpected error: {exc!r}"))
+        self.warning_label.setText("⚠ " + error_text(exc))
         self._draw_3d()
-        self._refresh()
 
     # ------------------------------------------------------------------ views
     def _fill_table(self) -> None:
@@ -619,18 +575,11 @@ class LightPlanePage(QWidget):
                 for name in list(self._scene3d.names()):
                     self._scene3d.remove(name)
             return
-        try:
-            import pyvista as pv
-
-            from widgets.scene3d import Scene3D
-        except Exception as exc:  # noqa: BLE001 - no 3-D on this machine
-            self.view3d_label.setText(f"3-D view unavailable: {exc}")
+        s = self._ensure_scene3d()
+        if s is None:
             return
-        if self._scene3d is None:
-            self._scene3d = Scene3D()
-            self.view3d_label.hide()
-            self.view3d_holder.layout().addWidget(self._scene3d)
-        s = self._scene3d
+        import pyvista as pv
+
         for name in list(s.names()):
             if name.startswith("pose "):
                 s.remove(name)
@@ -660,44 +609,26 @@ class LightPlanePage(QWidget):
         s.reset_camera()
 
     # ------------------------------------------------------------------ save
-    def default_path(self) -> Path:
-        return Path(self.context.data_dir) / "calibrations" / "light_plane.json"
-
     def save(self, path: str | Path | None = None) -> Path | None:
         from core.laser.plane_file import light_plane_dict, save_light_plane
 
         if self.fit is None:
             self._status("Nothing to save: fit a plane first (two or more poses).", error=True)
             return None
-        p = Path(path) if path is not None else self.default_path()
+        p = self._save_path(path)
         doc = light_plane_dict(self.fit, self.camera, self.observations,
                                target=self.spec.to_dict() if self.spec else {},
                                camera_file=str(self.context.calibration_path("camera") or ""),
                                inputs={"source": self.source_combo.currentText(),
                                        "poses": [o.name for o in self.observations]})
-        try:
-            save_light_plane(p, doc)
-        except OSError as exc:
-            self._status(f"Cannot write {p}: {exc}", error=True)
+        if not self._write_calibration(p, save_light_plane, doc):
             return None
-        self.saved_path = p
-        if hasattr(self.context, "set_calibration"):
-            self.context.set_calibration("light_plane", p)
         self._status(f"Saved {p}.")
         return p
 
     def showEvent(self, event) -> None:  # noqa: N802
         super().showEvent(event)
         self._request_preview()
-
-    def closeEvent(self, event) -> None:  # noqa: N802
-        if self._task is not None:
-            self._task.stop(3000)
-        if self._preview_task is not None:
-            self._preview_task.stop(3000)
-        if self._scene3d is not None:
-            self._scene3d.close()
-        super().closeEvent(event)
 
 
 def _qcolor(hex_colour: str, alpha: int):
