@@ -15,13 +15,14 @@ a PDF (reportlab) or SVG at exact scale, with a 100 mm scale bar to check the pr
 """
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from calibration_targets.spec import SCHEMA_VERSION, TARGETS_DIR
+from calibration_targets.definition_file import (SCHEMA_VERSION, build_definition, find_definition, read_definition,
+                                               save_definition)
+from calibration_targets.spec import TARGETS_DIR
 from core.errors import InputError
 
 KIND = "dot_matrix"
@@ -146,46 +147,24 @@ class DotMatrixTarget:
     def from_dict(cls, d: dict, source: str = "dot-matrix target definition") -> "DotMatrixTarget":
         if not isinstance(d, dict) or d.get("kind", KIND) != KIND:
             raise InputError(f"{source}: not a dot-matrix target definition (expected \"kind\": \"{KIND}\").")
-        version = d.get("schema_version", SCHEMA_VERSION)
-        if version != SCHEMA_VERSION:
-            raise InputError(f"{source}: schema_version {version} is not supported (this Weldscope reads {SCHEMA_VERSION}).")
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known - {"schema_version", "kind"}
-        if unknown:
-            raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}. Known: {', '.join(sorted(known))}.")
-        kw = {k: v for k, v in d.items() if k in known}
-        try:
-            for k in ("pitch_mm", "dot_diameter_mm", "margin_mm"):
-                if k in kw:
-                    kw[k] = float(kw[k])
-            for k in ("a_min", "a_max", "b_min", "b_max"):
-                if k in kw:
-                    kw[k] = int(kw[k])
-            for k in ("paper_bgr", "dot_bgr", "origin_bgr"):
-                if k in kw:
-                    kw[k] = tuple(float(v) for v in kw[k])
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{source}: a number field is not a number ({exc}).") from None
-        try:
-            return cls(**kw)
-        except InputError as exc:
-            raise InputError(f"{source}: {exc}") from None
+        return build_definition(cls, d, source, _CONVERTERS, also_allowed=("schema_version", "kind"))
 
     def save(self, path: str | Path) -> Path:
-        from core.io.atomic import write_json_atomic
-
-        return write_json_atomic(path, self.to_dict())
+        return save_definition(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> "DotMatrixTarget":
         path = Path(path)
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"Dot-matrix target definition {path} does not exist.") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"Dot-matrix target definition {path} cannot be read as JSON: {exc}.") from None
-        return cls.from_dict(d, source=str(path))
+        return cls.from_dict(read_definition(path, "Dot-matrix target definition"), source=str(path))
+
+
+def _colour(v) -> tuple[float, ...]:
+    return tuple(float(c) for c in v)
+
+
+#: definition-file field -> type, in the order they are checked
+_CONVERTERS = {"pitch_mm": float, "dot_diameter_mm": float, "margin_mm": float, "a_min": int, "a_max": int,
+               "b_min": int, "b_max": int, "paper_bgr": _colour, "dot_bgr": _colour, "origin_bgr": _colour}
 
 
 def standard_dot_targets() -> dict[str, DotMatrixTarget]:
@@ -206,13 +185,7 @@ def find_dot_target(name_or_path: str | None) -> DotMatrixTarget:
     """A dot-matrix target by standard name, by .json path, or the default for None."""
     if not name_or_path:
         return default_target()
-    p = Path(name_or_path)
-    if p.suffix.lower() == ".json" and p.exists():
-        return DotMatrixTarget.load(p)
-    std = standard_dot_targets()
-    if name_or_path in std:
-        return std[name_or_path]
-    raise InputError(f"No dot-matrix target '{name_or_path}'. Give a .json file or one of: {', '.join(std) or '(none)'}.")
+    return find_definition(name_or_path, DotMatrixTarget.load, standard_dot_targets, "dot-matrix target")
 
 
 # ====================================================================== printing

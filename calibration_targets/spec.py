@@ -22,15 +22,15 @@ A definition file is small JSON: ``{"schema_version": 1, "kind": ..., "cols": ..
 """
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from calibration_targets.definition_file import (SCHEMA_VERSION, build_definition, find_definition, read_definition,
+                                               save_definition)
 from core.errors import InputError
 
-SCHEMA_VERSION = 1
 KINDS = ("chessboard", "charuco", "circles", "acircles")
 TARGETS_DIR = Path(__file__).resolve().parent
 
@@ -228,49 +228,24 @@ class TargetSpec:
     def from_dict(cls, d: dict, source: str = "target definition") -> "TargetSpec":
         if not isinstance(d, dict):
             raise InputError(f"{source}: expected a JSON object with 'kind', 'cols', 'rows'.")
-        version = d.get("schema_version", SCHEMA_VERSION)
-        if version != SCHEMA_VERSION:
-            raise InputError(f"{source}: target schema_version {version} is not supported (this Weldscope reads {SCHEMA_VERSION}).")
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known - {"schema_version"}
-        if unknown:
-            raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}. Known: {', '.join(sorted(known))}.")
-        missing = {"kind", "cols", "rows"} - set(d)
-        if missing:
-            raise InputError(f"{source}: missing field(s) {', '.join(sorted(missing))}.")
-        kw = {k: v for k, v in d.items() if k in known}
-        try:
-            kw["cols"], kw["rows"] = int(kw["cols"]), int(kw["rows"])
-            for k in ("square_mm", "spacing_mm", "marker_mm", "circle_diameter_mm", "margin_mm"):
-                if k in kw:
-                    kw[k] = float(kw[k])
-            if "first_marker_id" in kw:
-                kw["first_marker_id"] = int(kw["first_marker_id"])
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{source}: a number field is not a number ({exc}).") from None
-        try:
-            return cls(**kw)
-        except InputError as exc:
-            raise InputError(f"{source}: {exc}") from None
+        return build_definition(cls, d, source, _CONVERTERS, required=("kind", "cols", "rows"),
+                                version_label="target schema_version")
 
     def save(self, path: str | Path) -> Path:
-        from core.io.atomic import write_json_atomic
-
-        return write_json_atomic(path, self.to_dict())
+        return save_definition(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> "TargetSpec":
         path = Path(path)
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"Target definition {path} does not exist.") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"Target definition {path} cannot be read as JSON: {exc}.") from None
-        spec = cls.from_dict(d, source=str(path))
+        spec = cls.from_dict(read_definition(path, "Target definition"), source=str(path))
         if not spec.name:
             spec = cls(**{**asdict(spec), "name": path.stem})
         return spec
+
+
+#: definition-file field -> type, in the order they are checked
+_CONVERTERS = {"cols": int, "rows": int, "square_mm": float, "spacing_mm": float, "marker_mm": float,
+               "circle_diameter_mm": float, "margin_mm": float, "first_marker_id": int}
 
 
 def _dict_size(name: str) -> int:
@@ -284,8 +259,8 @@ def standard_targets() -> dict[str, TargetSpec]:
     out: dict[str, TargetSpec] = {}
     for p in sorted(TARGETS_DIR.glob("*.json")):
         try:
-            d = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
+            d = read_definition(p)
+        except InputError:
             continue
         if isinstance(d, dict) and d.get("kind") in KINDS:
             out[p.stem] = TargetSpec.load(p)
@@ -294,12 +269,4 @@ def standard_targets() -> dict[str, TargetSpec]:
 
 def find_target(name_or_path: str) -> TargetSpec:
     """A standard target by name (file stem) or a definition file by path."""
-    p = Path(name_or_path)
-    if p.suffix.lower() == ".json" and p.exists():
-        return TargetSpec.load(p)
-    std = standard_targets()
-    if name_or_path in std:
-        return std[name_or_path]
-    raise InputError(
-        f"No target definition '{name_or_path}'. Give a .json file or one of: {', '.join(std) or '(none)'}."
-    )
+    return find_definition(name_or_path, TargetSpec.load, standard_targets, "target definition")

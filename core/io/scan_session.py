@@ -39,6 +39,7 @@ import numpy as np
 from core.errors import CompatibilityError, InputError, WeldscopeError
 from core.io.atomic import write_bytes_atomic, write_json_atomic
 from core.io.heightmap_files import read_heightmap, write_heightmap
+from core.io.pointcloud import encode_ply, read_ply
 from core.progress import Cancelled, Progress, report as report_progress
 from core.surface.heightmap import HeightMap
 
@@ -319,88 +320,21 @@ def catalog_summary(session: ScanSession) -> dict[str, Any]:
 
 
 # ============================================================================ PLY with a repaired flag
-_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
-
-
 def ply_bytes(points: np.ndarray, intensity: np.ndarray | None = None, repaired: np.ndarray | None = None,
               frame: str = "sensor") -> bytes:
-    """Binary little-endian PLY: double x y z (mm), optional float intensity and uchar repaired (0/1)."""
-    p = np.asarray(points, np.float64).reshape(-1, 3)
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
-    if intensity is not None:
-        fields.append(("intensity", "<f4"))
-    if repaired is not None:
-        fields.append(("repaired", "u1"))
-    rec = np.empty(len(p), dtype=fields)
-    rec["x"], rec["y"], rec["z"] = p[:, 0], p[:, 1], p[:, 2]
-    if intensity is not None:
-        rec["intensity"] = np.asarray(intensity, np.float64).reshape(-1)
-    if repaired is not None:
-        rec["repaired"] = np.asarray(repaired).reshape(-1).astype(bool)
-    names = {"<f8": "double", "<f4": "float", "u1": "uchar"}
-    header = ["ply", "format binary_little_endian 1.0", f"comment weldscope schema_version {SCHEMA_VERSION}",
-              "comment units mm", f"comment frame {frame}", "comment weldscope-scan points (repaired: 1 = filled in)",
-              f"element vertex {len(p)}"]
-    header += [f"property {names[t]} {n}" for n, t in fields]
-    header.append("end_header")
-    return ("\n".join(header) + "\n").encode("ascii") + rec.tobytes()
+    """points.ply: binary little-endian PLY, double x y z (mm), optional float intensity and uchar
+    repaired (0/1), header comments for the frame (``core.io.pointcloud.encode_ply``)."""
+    extra = None if repaired is None else {"repaired": np.asarray(repaired).reshape(-1).astype(bool)}
+    return encode_ply(points, intensity, extra=extra,
+                      comments=(f"frame {frame}", "weldscope-scan points (repaired: 1 = filled in)"))
 
 
 def read_points_ply(path: str | Path) -> dict[str, np.ndarray]:
-    """{"points": (N, 3), and every other vertex property by name} of a binary little-endian PLY.
+    """{"points": (N, 3), and every other vertex property by name} of points.ply (``core.io.pointcloud.read_ply``).
 
     Raises InputError naming the file and the problem (not a PLY, truncated, no x/y/z).
-    Other PLY encodings are handed to ``core.io.pointcloud.read_ply``.
     """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path} does not exist.") from None
-    end = raw.find(b"end_header")
-    if not raw.startswith(b"ply") or end < 0:
-        raise InputError(f"{path} is not a PLY file (no PLY header).")
-    nl = raw.find(b"\n", end)
-    header = raw[:nl].decode("ascii", "replace").splitlines()
-    fmt, n, props, in_vertex, other_elements = None, 0, [], False, False
-    for line in header:
-        t = line.split()
-        if not t:
-            continue
-        if t[0] == "format":
-            fmt = t[1]
-        elif t[0] == "element":
-            in_vertex = t[1] == "vertex"
-            if in_vertex:
-                try:
-                    n = int(t[2])
-                except (IndexError, ValueError):
-                    raise InputError(f"{path}: the PLY header's vertex count is not a number.") from None
-            else:
-                other_elements = True
-        elif t[0] == "property" and in_vertex:
-            if len(t) < 3 or t[1] == "list" or t[1] not in _PLY_TYPES:
-                raise InputError(f"{path}: unsupported vertex property '{' '.join(t[1:])}'.")
-            props.append((t[2], _PLY_TYPES[t[1]]))
-    if fmt != "binary_little_endian" or other_elements:
-        from core.io.pointcloud import read_ply
-
-        return read_ply(path)
-    dt = np.dtype([(name, "<" + t if t not in ("u1", "i1") else t) for name, t in props])
-    body = raw[nl + 1:]
-    have = len(body) // dt.itemsize if dt.itemsize else 0
-    if have < n:
-        raise InputError(f"{path} is truncated: it holds {have} of its {n} points (the file was cut off while "
-                         f"being copied or written).")
-    rec = np.frombuffer(body[: n * dt.itemsize], dtype=dt, count=n)
-    for k in ("x", "y", "z"):
-        if k not in rec.dtype.names:
-            raise InputError(f"{path}: the vertices have no '{k}' property.")
-    out = {name: rec[name].astype(np.float64) for name, _ in props if name not in ("x", "y", "z")}
-    out["points"] = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
-    return out
+    return read_ply(path)
 
 
 # ============================================================================ writing
