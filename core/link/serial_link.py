@@ -15,9 +15,10 @@
   sends heartbeats at the set rate when nothing is due, and watchdog holds while tracking is
   active and the pipeline is silent.
 * **Writes** go straight to the port's file descriptor (non-blocking, ``select`` for room,
-  partial writes continued). The age of a measurement is checked when the line has room for
-  it, i.e. at write time. A line that takes no byte for ``write_timeout_s`` (the far end does
-  not read, or flow control holds it) is **blocked**: reported ("blocked" / "unblocked"
+  partial writes continued: ``core.link.serial_io``, shared with the simulated controller).
+  The age of a measurement is checked when the line has room for it, i.e. at write time. A
+  line that takes no byte for ``write_timeout_s`` (the far end does not read, or flow control
+  holds it) is **blocked**: reported ("blocked" / "unblocked"
   events, ``stats().line_blocked``), measurements are dropped meanwhile (counted, never sent
   late), a frame cut by it is completed first when the line frees. A blocked line is not a
   lost port: the port stays open. (pyserial's own ``write`` is not used on real ports: with a
@@ -44,10 +45,7 @@ Latency: frame-to-serial = time from the frame's capture to the end of the port 
 """
 from __future__ import annotations
 
-import errno
-import os
 import queue
-import select
 import threading
 import time
 from collections import deque
@@ -59,10 +57,9 @@ import numpy as np
 from core.link.protocol import (ACK_CRC_ERROR, ACK_SEQ_GAP, TYPE_ACK, TYPE_OFFSET, OffsetFrame, StreamDecoder,
                                 encode)
 from core.link.safety import Measurement, SafetyGate, SafetyParams
+from core.link.serial_io import nonblocking_fd, wait_writable, write_within
 
 EventFn = Callable[[str, dict], None]
-
-_RETRY_ERRNO = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 
 
 @dataclass
@@ -277,14 +274,7 @@ class SerialLink:
                 self._s.last_error = f"cannot open {self.port}: {exc}"
             self._ser = None
             return False
-        self._fd = None
-        try:
-            fd = self._ser.fileno()
-            if isinstance(fd, int) and fd >= 0:
-                os.set_blocking(fd, False)
-                self._fd = fd
-        except Exception:  # noqa: BLE001 - not a file descriptor (URL handlers, test doubles)
-            self._fd = None
+        self._fd = nonblocking_fd(self._ser)  # None: URL handlers, test doubles (ser.write)
         self._decoder = StreamDecoder(self.framing)
         self._tx_rest, self._tx_info = b"", None
         self._unacked.clear()
@@ -320,24 +310,8 @@ class SerialLink:
 
     def _push(self, data: bytes, deadline: float) -> int:
         """Write as much of ``data`` as the line takes before ``deadline``; bytes written.
-        Raises OSError (or the opener's exception) when the port failed."""
-        fd = self._fd
-        if fd is None:
-            n = self._ser.write(data)
-            return len(data) if n is None else int(n)
-        done = 0
-        while done < len(data):
-            try:
-                done += os.write(fd, data[done:])
-                continue
-            except OSError as exc:
-                if exc.errno not in _RETRY_ERRNO:
-                    raise
-            left = deadline - time.perf_counter()
-            if left <= 0 or self._stop.is_set():
-                break
-            select.select([], [fd], [], min(left, 0.05))
-        return done
+        Raises ``core.link.serial_io.PortLost`` (or the opener's exception) when the port failed."""
+        return write_within(self._ser, self._fd, data, deadline, self._stop)
 
     def _writable(self, timeout: float) -> bool:
         """Room on the line within ``timeout`` s (finishing a cut frame first)."""
@@ -352,12 +326,7 @@ class SerialLink:
                 self._account(*info)
         if self._fd is None:
             return True
-        while True:
-            _, w, _ = select.select([], [self._fd], [], max(0.0, min(deadline - time.perf_counter(), 0.05)))
-            if w:
-                return True
-            if time.perf_counter() >= deadline or self._stop.is_set():
-                return False
+        return wait_writable(self._fd, deadline, self._stop)
 
     def _set_blocked(self, blocked: bool) -> None:
         with self._lock:

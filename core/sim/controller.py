@@ -15,15 +15,13 @@ counts everything (``stats()``). ``seqs`` optionally keeps every received sequen
 """
 from __future__ import annotations
 
-import errno
-import os
-import select
 import threading
 import time
 from dataclasses import dataclass
 
 from core.link.protocol import (ACK_CRC_ERROR, ACK_SEQ_GAP, ACK_UNKNOWN, TYPE_ACK, TYPE_HEARTBEAT, TYPE_OFFSET,
                                 OffsetFrame, StreamDecoder, encode)
+from core.link.serial_io import nonblocking_fd, read_some, write_some
 
 
 @dataclass
@@ -54,9 +52,6 @@ def _open_serial(port: str, baud: int):
     # the descriptor is used directly (non-blocking, select): acknowledgements wait in
     # ``_pending`` while the line is busy, and nothing ever spins or blocks on it
     return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0)
-
-
-_RETRY = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 
 
 class VirtualController:
@@ -140,14 +135,7 @@ class VirtualController:
             if self._ser is None:
                 try:
                     self._ser = self._opener(self.port, self.baud)
-                    self._fd = None
-                    try:
-                        fd = self._ser.fileno()
-                        if isinstance(fd, int) and fd >= 0:
-                            os.set_blocking(fd, False)
-                            self._fd = fd
-                    except Exception:  # noqa: BLE001 - not a descriptor (test doubles)
-                        self._fd = None
+                    self._fd = nonblocking_fd(self._ser)  # None: test doubles (ser.read/write)
                     self._decoder = StreamDecoder(self.framing)
                     with self._lock:
                         self._s.connected = True
@@ -192,22 +180,12 @@ class VirtualController:
             self._flush_acks()
 
     def _read(self) -> bytes:
-        """What arrived within 20 ms (waiting also for room to send pending acknowledgements)."""
+        """What arrived within 20 ms (waiting also for room to send pending acknowledgements).
+        Raises ``core.link.serial_io.PortLost`` when the port vanished."""
         fd = self._fd
         if fd is None:
             return self._ser.read(max(1, self._ser.in_waiting))
-        r, _, _ = select.select([fd], [fd] if self._pending else [], [], 0.02)
-        if not r:
-            return b""
-        try:
-            data = os.read(fd, 65536)
-        except OSError as exc:
-            if exc.errno in _RETRY:
-                return b""
-            raise
-        if not data:
-            raise OSError(errno.EIO, "the port reports data but returned none (disconnected)")
-        return data
+        return read_some(fd, 0.02, want_write=bool(self._pending))
 
     def _flush_acks(self) -> None:
         """Write what the line takes of the waiting acknowledgements (never blocks, never spins:
@@ -215,17 +193,9 @@ class VirtualController:
         if not self._pending or self._ser is None:
             return
         try:
-            if self._fd is None:
-                n = self._ser.write(bytes(self._pending))
-            else:
-                try:
-                    n = os.write(self._fd, bytes(self._pending))
-                except OSError as exc:
-                    if exc.errno not in _RETRY:
-                        raise
-                    n = 0
-            del self._pending[:n or 0]
-        except Exception as exc:  # noqa: BLE001
+            n = write_some(self._ser, self._fd, bytes(self._pending))
+            del self._pending[:n]
+        except Exception as exc:  # noqa: BLE001 - PortLost, or a test double's failure
             with self._lock:
                 self._s.last_error = str(exc)
             self._close()

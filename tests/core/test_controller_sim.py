@@ -2,6 +2,8 @@
 onto the seam; frames without a seam go out as holds and do not move the torch."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from core.link.protocol import FLAG_HOLD, FLAG_VALID
@@ -62,3 +64,38 @@ def test_closed_loop_converges_and_holds_where_there_is_no_seam(pty_pair):
     corr = {r[0]: r[6] for r in rows}
     idx = sorted(no_seam)
     assert np.ptp([corr[i] for i in idx[1:]]) < 1e-9
+
+
+def test_controller_reports_its_lost_port_and_reopens_it(tmp_path):
+    """The cable (socat) goes away under a running controller: it reports the lost port with
+    the system's text (core.link.serial_io.PortLost), closes it, and reopens it when the cable
+    is back; frames then flow again, clean, and are acknowledged."""
+    import serial
+
+    from core.link.protocol import StreamDecoder, encode
+    from core.link.protocol import OffsetFrame as F
+    from core.sim.controller import PtyPair
+
+    pair = PtyPair(str(tmp_path))
+    ctl = VirtualController(pair.b, reconnect_s=0.05).start()
+    try:
+        assert wait_for(lambda: ctl.stats().connected, 5)
+        pair.kill()
+        assert wait_for(lambda: not ctl.stats().connected, 5), "the lost port was not noticed"
+        c = ctl.stats()
+        assert c.opens == 1 and c.last_error in ("[Errno 5] Input/output error",
+                                                  "[Errno 5] the port reports data but returned none (disconnected)")
+        pair.restart()
+        assert wait_for(lambda: ctl.stats().connected and ctl.stats().opens >= 2, 5), ctl.stats()
+        with serial.Serial(pair.a, timeout=0.05) as s:
+            s.write(b"".join(encode(F(1, k, 1000 * k, 100, 0, 90, FLAG_VALID), "binary") for k in range(5)))
+            dec, acks = StreamDecoder("binary"), []
+            t_end = time.monotonic() + 5
+            while len(acks) < 5 and time.monotonic() < t_end:
+                acks += dec.feed(s.read(4096))
+        assert [f.seq for f in acks] == list(range(5))
+        c = ctl.stats()
+        assert c.valid == 5 and c.crc_errors == 0 and c.lost == 0
+    finally:
+        ctl.stop()
+        pair.close()

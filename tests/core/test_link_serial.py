@@ -439,3 +439,42 @@ def test_t_us_never_decreases_over_offset_frames(pty_pair):
     valid = [f for f in offs if f.flags & FLAG_VALID]
     assert len(valid) >= 5  # the slow measurement (index 10) is valid: young enough, in order
     assert offs[-1].flags == FLAG_HOLD | FLAG_WATCHDOG and offs[-1].dy_um == 0  # index 12: stale hold
+
+
+def _burst(link: SerialLink, n: int) -> bool:
+    """Submit ``n`` fresh measurements (a pipeline running flat out); True."""
+    for _ in range(n):
+        link.submit(Measurement(time.perf_counter(), True, 0.1, 0.9))
+    return True
+
+
+def test_cable_pulled_while_the_line_is_blocked_is_a_lost_port_with_a_plain_message(pty_pair):
+    """The far end does not read (line blocked, a frame cut in two waiting), then the cable
+    (socat) goes: the write fails with the port lost (core.link.serial_io.PortLost) and the
+    technician reads which port failed and the system's reason; the link goes on reconnecting."""
+    import serial
+
+    a, b, proc = pty_pair
+    far = serial.Serial(b, timeout=0)  # open, never read
+    events: list[tuple[str, dict]] = []
+    link = SerialLink(a, reconnect_s=0.05, safety=SafetyParams(max_age_s=5.0, max_rate_mm_s=1e6),
+                      on_event=lambda k, i: events.append((k, i)) if k in ("blocked", "disconnected") else None)
+    try:
+        link.start()
+        link.set_active(True)
+        assert wait_for(lambda: link.connected, 5)
+        assert wait_for(lambda: _burst(link, 50) and link.stats().line_blocked, 20, 0.001)
+        assert link.stats().disconnects == 0
+        proc.terminate()
+        proc.wait(3)
+        # measurements keep coming: the link tries to write them
+        assert wait_for(lambda: _burst(link, 1) and link.stats().disconnects >= 1, 5), link.stats()
+        s = link.stats()
+        assert s.write_errors == 1 and not s.connected
+        # (last_error moves on to the reopen attempts: "cannot open ...")
+        assert [i["error"] for k, i in events if k == "disconnected"] == \
+            [f"write failed on {a}: [Errno 5] Input/output error"]
+        assert s.last_error.startswith(f"cannot open {a}")
+    finally:
+        link.stop()
+        far.close()
