@@ -9,7 +9,12 @@
 5. Speed: 1000 x 1000 map, datum + parameters + DTC (bar 0.5 s), best of N.
 
 ``--write-grading PATH`` also calibrates the grading thresholds from reference specimens (seeds
-distinct from the separability run) and writes the grading file.
+distinct from the separability run) and writes the grading file; ``--spacing-mm DX`` and
+``--spacing-y-mm DY`` choose the sampling grid it is calibrated for (default 0.05 mm square, the
+default table). A non-square grid (e.g. 0.05 x 0.12 mm, the default cell's live passes) is
+sampled from specimens generated at the common divisor of the two spacings (0.01 mm), taking every
+k-th point: point sampling, as a profile sensor samples the surface. ``--calibrate-only`` skips
+the experiments 1-5.
 """
 from __future__ import annotations
 
@@ -76,11 +81,37 @@ def surfalize_agreement(seed: int = 0) -> list[tuple]:
     return rows
 
 
-def specimen_features(grade: str, seed: int) -> dict[str, list[float]]:
+def base_spacing(spacing_mm: float, spacing_y_mm: float) -> tuple[float, int, int]:
+    """(generation spacing, x step, y step): the largest spacing both are whole multiples of (um grid)."""
+    ax, ay = int(round(spacing_mm * 1000)), int(round(spacing_y_mm * 1000))
+    if abs(ax - spacing_mm * 1000) > 1e-6 or abs(ay - spacing_y_mm * 1000) > 1e-6 or ax <= 0 or ay <= 0:
+        raise ValueError(f"spacings must be whole micrometres (got {spacing_mm}, {spacing_y_mm} mm)")
+    b = math.gcd(ax, ay)
+    if b < 5:
+        raise ValueError(f"{spacing_mm} and {spacing_y_mm} mm have no common divisor of at least 5 um to sample from")
+    return b / 1000.0, ax // b, ay // b
+
+
+def sampled_specimen(grade: str, seed: int, spacing_mm: float = SPACING_MM, spacing_y_mm: float | None = None,
+                     size_mm: tuple[float, float] = SPECIMEN_MM) -> HeightMap:
+    """A comparison specimen as scanned on a ``spacing_mm`` (x) x ``spacing_y_mm`` (y) grid.
+
+    Square grids are generated at that spacing directly (the default table's procedure); other
+    grids are point-sampled from a specimen generated at the spacings' common divisor."""
+    sy = spacing_mm if spacing_y_mm is None else spacing_y_mm
+    if abs(sy - spacing_mm) < 1e-12:
+        return comparison_specimen(grade, size_mm=size_mm, spacing_mm=spacing_mm, seed=seed).heightmap
+    base, kx, ky = base_spacing(spacing_mm, sy)
+    hm = comparison_specimen(grade, size_mm=size_mm, spacing_mm=base, seed=seed).heightmap
+    return HeightMap(np.ascontiguousarray(hm.z_mm[::ky, ::kx]), spacing_mm, sy, meta=dict(hm.meta))
+
+
+def specimen_features(grade: str, seed: int, spacing_mm: float = SPACING_MM,
+                      spacing_y_mm: float | None = None) -> dict[str, list[float]]:
     """Per-segment Sa, third moment, entropy, Tamura and DTC of one scanned specimen."""
-    s = comparison_specimen(grade, size_mm=SPECIMEN_MM, spacing_mm=SPACING_MM, seed=seed)
-    segs = segment_figures(s.heightmap, segment_mm=SEGMENT_MM, keep_maps=False)
-    d = gaussian_datum(s.heightmap)
+    hm = sampled_specimen(grade, seed, spacing_mm, spacing_y_mm)
+    segs = segment_figures(hm, segment_mm=SEGMENT_MM, keep_maps=False)
+    d = gaussian_datum(hm)
     out: dict[str, list[float]] = {"Sa_um": [], "third_moment": [], "entropy": [], "tamura": [], "dtc": []}
     r = d.roughness.z_mm
     for f in segs:
@@ -111,23 +142,29 @@ def separability(values: dict[str, dict[str, list[float]]], feature: str) -> tup
     return overlaps, worst
 
 
-def calibrate_default(seeds=(101, 102, 103)):
+def calibrate_default(seeds=(101, 102, 103), spacing_mm: float = SPACING_MM, spacing_y_mm: float | None = None):
+    """The grading table calibrated on comparison specimens scanned on the given grid (see sampled_specimen)."""
     from core.surface.grading import calibrate
 
+    sy = spacing_mm if spacing_y_mm is None else spacing_y_mm
     dtc_v: dict[str, list[float]] = {}
     sa_v: dict[str, list[float]] = {}
     refs = {}
     for g in COMPARISON_GRADES:
         lab = LABEL_OF[g.name]
         for sd in seeds:
-            f = specimen_features(g.name, sd)
+            f = specimen_features(g.name, sd, spacing_mm, sy)
             dtc_v.setdefault(lab, []).extend(f["dtc"])
             sa_v.setdefault(lab, []).extend(f["Sa_um"])
         refs[g.name] = {"label": lab, "ra_um": g.ra_um, "corr_mm": g.corr_mm, "seeds": list(seeds)}
-    return calibrate(dtc_v, sa_v, spacing_mm=SPACING_MM, cutoff_mm=0.8, segment_mm=SEGMENT_MM,
-                     references={"source": "simulated comparison specimens (core.sim.specimens, bench roughness)",
-                                 "specimen_mm": list(SPECIMEN_MM), "specimens": refs},
-                     created=date.today().isoformat())
+    refs_all = {"source": "simulated comparison specimens (core.sim.specimens, bench roughness)",
+                "specimen_mm": list(SPECIMEN_MM), "specimens": refs}
+    if abs(sy - spacing_mm) >= 1e-12:
+        base, kx, ky = base_spacing(spacing_mm, sy)
+        refs_all["sampling"] = (f"generated at {base:g} mm, point-sampled every {kx} (x) and {ky} (y) points: "
+                                f"{spacing_mm:g} mm x {sy:g} mm")
+    return calibrate(dtc_v, sa_v, spacing_mm=spacing_mm, spacing_y_mm=sy, cutoff_mm=0.8, segment_mm=SEGMENT_MM,
+                     references=refs_all, created=date.today().isoformat())
 
 
 def main(argv: list[str]) -> int:
@@ -135,7 +172,16 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="specimens scanned per grade (different seeds)")
     ap.add_argument("--repeat", type=int, default=5, help="timing repetitions (best of N)")
     ap.add_argument("--write-grading", metavar="PATH", help="calibrate and write a grading file")
+    ap.add_argument("--spacing-mm", type=float, default=SPACING_MM,
+                    help="x spacing (across the weld) the grading file is calibrated for, mm")
+    ap.add_argument("--spacing-y-mm", type=float, default=None,
+                    help="y spacing (along the weld: the profile pitch), mm; default: --spacing-mm (square)")
+    ap.add_argument("--calibrate-only", action="store_true", help="with --write-grading: skip experiments 1-5")
     args = ap.parse_args(argv)
+    if args.calibrate_only and not args.write_grading:
+        ap.error("--calibrate-only needs --write-grading")
+    if args.calibrate_only:
+        return _write_grading(args)
 
     print("1) Datum on the noisy parabolic surface (values 91.5..100, 10 x 10 mm, 0.02 mm)")
     rows = []
@@ -204,10 +250,22 @@ def main(argv: list[str]) -> int:
     print(f"   bar: 500 ms -> {'PASS' if t_all <= 0.5 else 'FAIL'} ({t_all / 0.5:.2f} of the budget)")
 
     if args.write_grading:
-        from core.surface.grading_file import save_grading
+        return _write_grading(args)
+    return 0
 
-        tbl = calibrate_default()
-        save_grading(args.write_grading, tbl)
-        print(f"\nGrading calibrated from reference specimens -> {args.write_grading}: labels {tbl.labels}, "
-              f"DTC thresholds {[round(t, 1) for t in tbl.primary.thresholds]}")
+
+def _write_grading(args) -> int:
+    from core.errors import CalibrationError
+    from core.surface.grading_file import save_grading
+
+    try:
+        tbl = calibrate_default(spacing_mm=args.spacing_mm, spacing_y_mm=args.spacing_y_mm)
+    except CalibrationError as exc:
+        print(f"\nNo grading file written: at {args.spacing_mm:g} x {args.spacing_y_mm or args.spacing_mm:g} mm {exc}")
+        return 2
+    save_grading(args.write_grading, tbl)
+    print(f"\nGrading calibrated from reference specimens at {tbl.grid_text()} -> {args.write_grading}: labels "
+          f"{tbl.labels}, DTC thresholds {[round(t, 1) for t in tbl.primary.thresholds]}")
+    print(table([(lab, f"{lo:.1f}", f"{hi:.1f}") for lab, (lo, hi) in tbl.primary.ranges.items()],
+                ("grade", "reference DTC min", "max")))
     return 0

@@ -13,6 +13,11 @@ soon as the m rows after it have arrived, i.e. 0.75 lambda_c (0.6 mm of travel) 
 segment's end. Missing points (NaN, lost stripe data not repaired) are allowed: the datum uses
 normalised convolution and the figures use the valid points; ``valid_fraction`` reports how much
 was measured.
+
+Grades: only from a grading table calibrated on the scan's grid (x and y spacing) and cut-off
+(DTC counts pixels). With any other table the figures are computed but ``grade`` stays None, and
+``SegmentAnalyzer.grading_note`` says why - a grade from the wrong table would look valid and
+be wrong.
 """
 from __future__ import annotations
 
@@ -167,7 +172,10 @@ class SegmentAnalyzer:
         self.mx = (len(gaussian_weights(cutoff_mm, self.dx, DEFAULT_TRUNCATE)) - 1) // 2
         self.x_range = x_range_mm
         self.cols: tuple[int, int] | None = None
-        self.lmax, self.gamma, self.grading, self.keep = lmax, gamma, grading, keep_maps
+        self.lmax, self.gamma, self.keep = lmax, gamma, keep_maps
+        #: why the segments are not graded ("" when they are, or when no table was given)
+        self.grading_note = grading.mismatch(self.dx, self.dy, cutoff_mm, lmax, "the scan") if grading is not None else ""
+        self.grading = grading if not self.grading_note else None
         self.y0 = y0_mm
         self.rows: list[np.ndarray] = []
         self.next_index = 0

@@ -125,3 +125,26 @@ def test_live_pitch_too_coarse_is_said(qtbot, page):
     assert "0.40 mm apart" in page.status.text()
     qtbot.wait(300)
     assert not page._busy and "Error" not in page.status.text() and page.model.n_rows == 3
+
+
+def test_live_pitch_without_a_table_says_why_not_graded(qtbot, page):
+    """Profiles 0.1 mm apart: fine enough for the cut-off, but no grading table was calibrated for
+    that pitch - the segments get figures, no grade, and the page says why and what to do."""
+    from core.frame import Frame
+    from core.sim.specimens import bead_map
+
+    b = bead_map(length_mm=8.0, width_mm=12.0, grades=((0.0, "smooth"),), ripple_mm=0.0, seed=4)
+    hm = b.heightmap
+    page.source_box.setCurrentIndex(1)
+    page.start_pass()
+    for i, r in enumerate(range(0, hm.z_mm.shape[0], 2)):              # every 2nd row: 0.1 mm pitch
+        y = float(hm.y_mm[r])
+        pts = np.column_stack([hm.x_mm, np.full(hm.x_mm.size, y), hm.z_mm[r]])
+        page.context.frame_arrived.emit(Frame(i, i / 100.0, np.zeros((4, 4), np.uint8),
+                                              meta={"scan_points_mm": pts, "encoder_mm": y}))
+    qtbot.waitUntil(lambda: len(page.plot.segments) >= 1 and not page._busy and not page._pending, timeout=30000)
+    assert page.model.grading is None and page.model.dy == pytest.approx(0.1)
+    assert all(s["grade"] is None for s in page.plot.segments)
+    assert all(np.isfinite(f.dtc) for f in page.model.segments)        # analysed, just not graded
+    text = page.status.text()
+    assert "not graded" in text and "0.1 mm apart" in text and "no grading table" in text and "speed" in text

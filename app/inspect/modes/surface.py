@@ -14,7 +14,12 @@ Sources of profiles:
   (``app.live.laser_processor``; in the reader thread, every frame, also those the display
   drops): each frame's per-column profile ``meta["profile"]`` (sensor-frame x, z, intensity,
   stripe flags) is resampled onto a fixed x grid, one row per frame, placed along the weld by
-  ``encoder_mm``. Lost columns (flag 8: no stripe centre, or a doubled line) are repaired by
+  ``encoder_mm``. The grid is the one a grading table was calibrated for: rows are the profile
+  pitch (travel per frame) apart, and x is resampled (point-sampled, downsampling only - the
+  sensor's columns are finer) to the x spacing of the table calibrated for that pitch
+  (``core.surface.grading.table_for_profiles``); the default cell (0.12 mm pitch) is graded by
+  ``resources/grading_0.05x0.12mm.json``. A pitch without a table is analysed on a 0.05 mm x grid
+  but not graded, and the status line says why and what to do. Lost columns (flag 8: no stripe centre, or a doubled line) are repaired by
   the chosen method - "model" is paper 001's, with the measured stripe intensity and the rig's
   geometry from the calibration - and drawn red; they never count as measured. Frames of another
   measuring pipeline that only carry ``meta["scan_points_mm"]`` are used too (without intensity:
@@ -49,7 +54,7 @@ SCENE_UPDATE_MS = 250
 REPAIRED_COLOUR = "#ff3030"
 PENDING_COLOUR = "#8a949e"
 DISPLAY_STRIDE = 2
-LIVE_DX_MM = 0.05          #: x grid of live rows (the grading's spacing)
+LIVE_DX_MM = 0.05          #: x grid of live rows when no grading table fits the pass
 MAX_FILL_ROWS = 200        #: at most this many missing rows (encoder jumps) are filled with NaN
 
 
@@ -63,6 +68,34 @@ def _grading():
         return None
 
 
+def _gradings() -> list:
+    """All shipped grading tables (resources/grading_*.json), the default first."""
+    from core.surface.grading_file import load_gradings
+
+    return load_gradings()[0]
+
+
+def table_for_map(tables: list, dx_mm: float, dy_mm: float, cutoff_mm: float = 0.8) -> tuple[Any, str]:
+    """(table calibrated for a dx x dy map, "") or (None, "Not graded: why and what to do")."""
+    from core.errors import CompatibilityError
+    from core.surface.grading import select_table
+
+    if not tables:
+        return None, "Not graded: no grading file could be read (resources/grading_*.json)."
+    try:
+        return select_table(tables, dx_mm, dy_mm, cutoff_mm, source="this scan"), ""
+    except CompatibilityError as exc:
+        return None, f"Not graded: {exc}"
+
+
+def native_spacing(x_mm: np.ndarray) -> float:
+    """Median spacing of a profile's measured x positions (the sensor's own resolution across), mm."""
+    x = np.sort(np.asarray(x_mm, float)[np.isfinite(x_mm)])
+    d = np.diff(x)
+    d = d[d > 1e-6]
+    return float(np.median(d)) if d.size else float("inf")
+
+
 class PassModel:
     """State of one pass: rows so far, their repair status, the coarseness map and segment figures.
 
@@ -71,7 +104,7 @@ class PassModel:
     """
 
     def __init__(self, x_mm: np.ndarray, dy_mm: float, method: str = "model", grading=None,
-                 segment_mm: float = 5.0, cutoff_mm: float = 0.8, geometry=None) -> None:
+                 segment_mm: float = 5.0, cutoff_mm: float = 0.8, geometry=None, grading_note: str = "") -> None:
         from core.laser.repair import RepairGeometry
         from core.surface.segments import SegmentAnalyzer
 
@@ -81,6 +114,11 @@ class PassModel:
         self.grading = grading
         self.geometry = geometry or RepairGeometry()
         self.analyzer = SegmentAnalyzer(self.x_mm, dy_mm, segment_mm, cutoff_mm, "auto", grading=grading)
+        #: why the segments get no grade ("" when graded): the caller's reason, else the analyser's
+        self.grading_note = grading_note or (f"Not graded: {self.analyzer.grading_note}"
+                                             if self.analyzer.grading_note else "")
+        if grading is None and not self.grading_note:
+            self.grading_note = "Not graded: no grading table."
         self.z_rows: list[np.ndarray] = []
         self.status_rows: list[np.ndarray] = []
         self.coarseness: list[np.ndarray] = []
@@ -167,7 +205,8 @@ class SurfacePage(QWidget):
     def __init__(self, context: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.context = context
-        self.grading = _grading()
+        self.gradings = _gradings()
+        self.grading = self.gradings[0] if self.gradings else None     # the default: labels, plot scale
         self.model: PassModel | None = None
         self.scan = None
         self._fed = 0
@@ -293,8 +332,10 @@ class SurfacePage(QWidget):
             return
         self.scan = scan
         dy = float(np.median(np.diff(scan.y_mm)))
-        self.model = PassModel(scan.x_mm, dy, self.method_box.currentText(), self.grading,
-                               geometry=RepairGeometry(**dataclasses.asdict(scan.geometry)))
+        table, note = table_for_map(self.gradings, float(np.median(np.diff(scan.x_mm))), dy)
+        self.model = PassModel(scan.x_mm, dy, self.method_box.currentText(), table,
+                               geometry=RepairGeometry(**dataclasses.asdict(scan.geometry)), grading_note=note)
+        self._show_table(table)
         self.rows_per_tick = max(1, int(round(SIM_SPEED_MM_S * TICK_MS / 1000.0 / dy)))
         zt = scan.z_mm
         self._extent = (np.array([scan.x_mm[0], scan.y_mm[0], float(np.nanmin(zt))]),
@@ -337,11 +378,14 @@ class SurfacePage(QWidget):
             self.plot.add_segment(f.y0_mm, f.y1_mm, f.Sa_um, f.dtc, f.grade)
         if new_segments:
             f = new_segments[-1]
+            note = self.model.grading_note if (self.model is not None and not f.grade) else ""
             self.status.setText(f"Segment {f.index + 1} ({f.y0_mm:.1f}-{f.y1_mm:.1f} mm): Sa {f.Sa_um:.1f} um, "
                                 f"DTC {f.dtc:.0f}, grade {f.grade or 'not graded'}"
-                                + (f"   |   {self.live_summary()}" if self._live else ""))
+                                + (f"   |   {self.live_summary()}" if self._live else "")
+                                + (f"\n{note}" if note else ""))
         elif self._live and self.model is not None and self.model.analyse:
-            self.status.setText(self.live_summary())
+            note = self.model.grading_note if self.model.segments else ""
+            self.status.setText(self.live_summary() + (f"\n{note}" if note else ""))
         self._dirty = True
         if self.model is not None and self.scan is not None and self._fed >= self.scan.z_mm.shape[0] and not self._pending:
             n_seg = len(self.model.segments)
@@ -398,10 +442,6 @@ class SurfacePage(QWidget):
         meas = np.isfinite(z) & np.isfinite(x) & ((flags & FLAG_LOST) == 0)
         if np.count_nonzero(meas) < 10:
             return
-        if self._live_grid is None:
-            lo, hi = np.percentile(x[meas], [1, 99])
-            self._live_grid = np.arange(lo, hi, LIVE_DX_MM)
-            self._live_calibration = calibration
         if self._live_last_y is not None and y < self._live_last_y - 1.0:
             self.end_live_pass("the encoder ran backwards (a new pass)")
             return
@@ -413,8 +453,17 @@ class SurfacePage(QWidget):
                 self._live_first = (x, z, inten, flags)
                 return
             dy = y - self._live_last_y
+            x0, z0 = self._live_first[0], self._live_first[1]
+            f0 = self._live_first[3]
+            m0 = np.isfinite(z0) & np.isfinite(x0) & ((f0 & FLAG_LOST) == 0)
+            table, note = self._live_table(dy, native_spacing(x0[m0]))
+            lo, hi = np.percentile(x0[m0], [1, 99])
+            self._live_grid = np.arange(lo, hi, table.spacing_mm if table is not None else LIVE_DX_MM)
+            self._live_calibration = calibration
             method = self.method_box.currentText()
-            self.model = PassModel(self._live_grid, dy, method, self.grading, geometry=self._repair_geometry())
+            self.model = PassModel(self._live_grid, dy, method, table, geometry=self._repair_geometry(),
+                                   grading_note=note)
+            self._show_table(table)
             if 0.8 / dy < 5:
                 self.model.analyse = False
                 self.status.setText(f"Live profiles are {dy:.2f} mm apart along the weld; the 0.8 mm cut-off needs "
@@ -426,6 +475,18 @@ class SurfacePage(QWidget):
                 self._queue(np.full((1, self._live_grid.size), np.nan), None, None)
         self._live_last_y = y
         self._queue_live(x, z, inten, flags)
+
+    def _live_table(self, pitch_mm: float, native_dx_mm: float) -> tuple[Any, str]:
+        """The grading table for live rows ``pitch_mm`` apart from a sensor resolving ``native_dx_mm``."""
+        from core.surface.grading import table_for_profiles
+
+        if not self.gradings:
+            return None, "Not graded: no grading file could be read (resources/grading_*.json)."
+        return table_for_profiles(self.gradings, pitch_mm, native_dx_mm)
+
+    def _show_table(self, table) -> None:
+        """The plot's threshold lines are those of the table grading the pass (none: not graded)."""
+        self.plot.set_thresholds(table.primary.thresholds if table is not None else [])
 
     def end_live_pass(self, why: str) -> None:
         """Finish the live pass (the last segments are evaluated) and stop collecting."""
@@ -491,7 +552,7 @@ class SurfacePage(QWidget):
         self.plot.clear()
         self.status.setText(f"Analysing {path}\u2026")
         self._busy = True
-        run_task(self, _analyse_file, path, spacing_mm, self.grading, on_done=self._on_file, on_error=self._on_error)
+        run_task(self, _analyse_file, path, spacing_mm, self.gradings, on_done=self._on_file, on_error=self._on_error)
 
     def _on_file(self, model: "PassModel") -> None:
         self._busy = False
@@ -501,7 +562,9 @@ class SurfacePage(QWidget):
         self._view_pending = True
         for f in model.segments:
             self.plot.add_segment(f.y0_mm, f.y1_mm, f.Sa_um, f.dtc, f.grade)
-        self.status.setText(f"{len(model.segments)} segments analysed.")
+        self._show_table(model.grading)
+        self.status.setText(f"{len(model.segments)} segments analysed."
+                            + (f"\n{model.grading_note}" if model.grading_note else ""))
         self._dirty = True
 
     # ---------------------------------------------------------------- 3-D view
@@ -595,11 +658,12 @@ def _process_chunks(model: PassModel, parts: list, finish: bool) -> list:
     return new
 
 
-def _analyse_file(path: str, spacing_mm: float | None, grading) -> PassModel:
+def _analyse_file(path: str, spacing_mm: float | None, tables: list) -> PassModel:
     from core.io.heightmap_files import read_heightmap
 
     hm = read_heightmap(path, spacing_mm)
-    model = PassModel(hm.x_mm, hm.dy_mm, "none", grading)
+    table, note = table_for_map(tables, hm.dx_mm, hm.dy_mm)
+    model = PassModel(hm.x_mm, hm.dy_mm, "none", table, grading_note=note)
     model.process(hm.z_mm)
     model.finish()
     return model
