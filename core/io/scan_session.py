@@ -157,22 +157,39 @@ def _json_clean(obj: Any) -> Any:
     return _finite_or_none(obj)
 
 
-def _resolve_grading(grading: Any) -> tuple[Any, str]:
-    """(GradingTable or None, file it came from)."""
-    if grading is False:
-        return None, ""
-    if grading is None:
-        from core.surface.grading_file import DEFAULT_PATH, load_grading
+def _resolve_grading(grading: Any, dx_mm: float, dy_mm: float, cutoff_mm: float,
+                     source: str) -> tuple[Any, str, str]:
+    """(GradingTable or None, file it came from, note on why there is no usable table or "").
 
+    ``None`` picks, among the shipped tables (``resources/grading_*.json``), the one calibrated for
+    the map's grid (``dx_mm`` x ``dy_mm``, ``cutoff_mm``); an explicit table or file is used as
+    given and checked against the grid."""
+    from core.surface.grading import select_table
+
+    if grading is False:
+        return None, "", ""
+    if grading is None:
+        from core.surface.grading_file import load_gradings
+
+        tables, _problems = load_gradings()
+        if not tables:
+            return None, "", "Not graded: no grading file."
         try:
-            return load_grading(), str(DEFAULT_PATH)
-        except WeldscopeError:
-            return None, ""
+            t = select_table(tables, dx_mm, dy_mm, cutoff_mm, source=source)
+        except CompatibilityError as exc:
+            return tables[0], tables[0].source, f"Not graded: {exc}"
+        return t, t.source, ""
     if isinstance(grading, (str, os.PathLike)):
         from core.surface.grading_file import load_grading
 
-        return load_grading(grading), str(grading)
-    return grading, ""
+        table, where = load_grading(grading), str(grading)
+    else:
+        table, where = grading, ""
+    try:
+        table.check_compatible(dx_mm, float(cutoff_mm), source=source, spacing_y_mm=dy_mm)
+    except CompatibilityError as exc:
+        return table, where, f"Not graded: {exc}"
+    return table, where, ""
 
 
 def analyse_heightmap(
@@ -191,8 +208,8 @@ def analyse_heightmap(
     roughness surface (``core.surface.analysis.analyse_map``). Along the weld:
     ``core.surface.segments.segment_figures`` per ``segment_mm`` (default: the grading file's, else
     5 mm) on the bead crown (``x_range_mm="auto"``; ``None`` = all columns), graded by
-    ``grading`` (a GradingTable, a grading file path, ``None`` = the default grading file,
-    ``False`` = no grades). Grades need the grading's spacing and cut-off; otherwise the report
+    ``grading`` (a GradingTable, a grading file path, ``None`` = the shipped table calibrated for
+    the map's grid, ``resources/grading_*.json``, ``False`` = no grades). Grades need the grading's spacing and cut-off; otherwise the report
     has no grade and ``grading.note`` says why.
 
     Overall ``grade`` = the roughest segment grade (a weld is as good as its worst stretch);
@@ -207,18 +224,8 @@ def analyse_heightmap(
 
     if not (isinstance(cutoff_mm, (int, float)) and math.isfinite(cutoff_mm) and cutoff_mm > 0):
         raise InputError(f"the cut-off must be a positive number of mm (got {cutoff_mm!r}); the usual value is 0.8.")
-    table, grading_file = _resolve_grading(grading)
-    note = ""
-    grade_table = table
-    if table is not None:
-        try:
-            for sp in (heightmap.dx_mm, heightmap.dy_mm):
-                table.check_compatible(sp, float(cutoff_mm), source=source)
-        except CompatibilityError as exc:
-            note = f"Not graded: {exc}"
-            grade_table = None
-    else:
-        note = "Not graded: no grading file."
+    table, grading_file, note = _resolve_grading(grading, heightmap.dx_mm, heightmap.dy_mm, float(cutoff_mm), source)
+    grade_table = None if note else table
     seg_mm = float(segment_mm) if segment_mm is not None else (float(table.segment_mm) if table is not None else 5.0)
 
     report_progress(progress, 0.0, "roughness of the whole map")
@@ -275,6 +282,7 @@ def analyse_heightmap(
             "feature": table.primary.feature if table is not None else "",
             "thresholds": list(table.primary.thresholds) if table is not None else [],
             "spacing_mm": table.spacing_mm if table is not None else None,
+            "spacing_y_mm": table.spacing_y_mm if table is not None else None,
             "cutoff_mm": table.cutoff_mm if table is not None else None,
             "applied": grade_table is not None,
             "note": note,

@@ -239,3 +239,21 @@ def test_import_heightmap_file(tmp_path):
     np.save(tmp_path / "bare.npy", sim.heightmap.z_mm)
     with pytest.raises(InputError, match="spacing"):
         import_heightmap_file(tmp_path / "bare.npy", tmp_path / "bare_scan")
+
+
+def test_stored_scan_on_the_cell_grid_is_graded_with_the_matching_table():
+    """A scan saved from the default cell (x 0.05 mm, y 0.12 mm between profiles) picks the table
+    calibrated for that grid, and a specimen of known grade gets that grade; a grid without a table
+    says why instead of grading."""
+    from bench.roughness import sampled_specimen
+    from core.sim.specimens import COMPARISON_GRADES
+
+    g = COMPARISON_GRADES[-1]
+    hm = sampled_specimen(g.name, seed=9, spacing_mm=0.05, spacing_y_mm=0.12, size_mm=(10.0, 16.0))
+    rep = analyse_heightmap(hm, x_range_mm=None)
+    assert rep["grading"]["file"].endswith("grading_0.05x0.12mm.json")
+    assert rep["grade"] == g.label, rep["grading"]
+    odd = sampled_specimen(g.name, seed=9, spacing_mm=0.05, spacing_y_mm=0.09, size_mm=(10.0, 16.0))
+    rep2 = analyse_heightmap(odd, x_range_mm=None)
+    assert rep2["grade"] is None
+    assert "no grading table was calibrated" in rep2["grading"]["note"]
