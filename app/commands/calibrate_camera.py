@@ -72,7 +72,7 @@ def _handler(args: argparse.Namespace) -> int:
     result = calibrate_intrinsics(
         dets, model=args.model, reject_outliers=not args.no_reject, min_views=args.min_views,
         fix_principal_point=args.fix_principal_point, fix_aspect_ratio=args.fix_aspect_ratio,
-        camera_id=args.camera_id or "camera", holdout=not args.no_holdout, progress=prog,
+        camera_id=args.camera_id or "camera", holdout=not args.no_holdout, progress=prog, target=spec,
     )
     if prog:
         print(file=sys.stderr)
@@ -87,11 +87,15 @@ def _handler(args: argparse.Namespace) -> int:
                                              "holdout_rms_px", "per_view_rms_px", "std_intrinsics", "views_used",
                                              "views_rejected", "warnings", "problems", "forced")}
                          | {"out": str(out_path) if out_path else None,
-                            "not_detected": {d.name: d.message for d in failed}}, indent=2))
+                            "not_detected": {d.name: d.message for d in failed},
+                            "corners_dropped": {d.name: d.note for d in dets if d.found and d.note}}, indent=2))
     else:
         print(f"target: {spec.label()}")
         print(f"images: {len(files)} in {args.images}; target detected in {len(dets) - len(failed)}")
         print(result.summary())
+        for d in dets:
+            if d.found and d.note:
+                print(f"corners in {d.name}: {d.note}")
         if out_path:
             print(f"wrote {out_path}" + (" (forced: the problems above are recorded in the file)" if result.problems else ""))
         elif not refuse:

@@ -32,6 +32,8 @@ convention, as in ``core.calib.detect``).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 from scipy import ndimage
@@ -61,7 +63,48 @@ def symmetric_offsets(half_px: int) -> tuple[np.ndarray, np.ndarray]:
     return d, w
 
 
+@dataclass
+class SymmetricRefinement:
+    """Result of ``refine_symmetric_detailed`` for N corners.
+
+    Attributes:
+        points_px: (N, 2) refined corners (u, v) px; the start where ``ok`` is False.
+        ok: (N,) the corner was refined.
+        inside: (N,) the window (plus the prefilter margin) lay inside the image; where it did
+            not, nothing was tried (``ok`` False).
+        asymmetry: (N,) what the point-symmetric model leaves unexplained: weighted rms of
+            I(c + d) - I(c - d) - 2 g.d at the result, divided by the window's contrast (weighted
+            rms of |I(c + d) + I(c - d) - 2 mean|). ~0.01-0.03 on clean corners (noise), 0.1-0.5
+            where a laser line, a glint or dirt lies off-centre in the window. NaN where not
+            refined.
+        peak_asymmetry: (N,) the largest |unexplained| in the window, divided by the same
+            contrast: a thin bright line (laser stripe, glint) off the corner's centre shows here
+            even when it covers few pixels. NaN where not refined.
+    """
+
+    points_px: np.ndarray
+    ok: np.ndarray
+    inside: np.ndarray
+    asymmetry: np.ndarray
+    peak_asymmetry: np.ndarray
+
+
 def refine_symmetric(
+    grey: np.ndarray,
+    points_px: np.ndarray,
+    half_px: int,
+    max_iter: int = 6,
+    tol_px: float = 5e-4,
+    max_shift_px: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Refine X-junction corners by point symmetry: ``(refined (N, 2) px, ok (N,))``.
+
+    See ``refine_symmetric_detailed`` for the arguments and for the per-corner evidence."""
+    r = refine_symmetric_detailed(grey, points_px, half_px, max_iter, tol_px, max_shift_px)
+    return r.points_px, r.ok
+
+
+def refine_symmetric_detailed(
     grey: np.ndarray,
     points_px: np.ndarray,
     half_px: int,
@@ -83,16 +126,18 @@ def refine_symmetric(
             on something that is not an X-junction) keeps its start.
 
     Returns:
-        (refined (N, 2) px, ok (N,) bool). ``ok`` is False where the start was kept: window
-        (plus margin) not inside the image, flat or degenerate window, no convergence, or a
-        move beyond ``max_shift_px``.
+        ``SymmetricRefinement``. ``ok`` is False where the start was kept: window (plus
+        margin) not inside the image, flat or degenerate window, no convergence, or a move
+        beyond ``max_shift_px``.
     """
     pts = np.asarray(points_px, np.float64).reshape(-1, 2)
     out = pts.copy()
     ok = np.zeros(len(pts), bool)
+    inside_all = np.zeros(len(pts), bool)
+    asym = np.full(len(pts), np.nan)
     half_px = int(half_px)
     if len(pts) == 0 or half_px < 2:
-        return out, ok
+        return SymmetricRefinement(out, ok, inside_all, asym, asym.copy())
     img = np.asarray(grey)
     if img.ndim != 2:
         raise ValueError("refine_symmetric needs a single-channel image")
@@ -103,9 +148,10 @@ def refine_symmetric(
     origin = np.round(np.where(finite[:, None], pts, -1e6)).astype(np.int64) - (reach + _PREFILTER_MARGIN_PX)
     inside = (finite & (origin[:, 0] >= 0) & (origin[:, 1] >= 0)
               & (origin[:, 0] + side <= w) & (origin[:, 1] + side <= h))
+    inside_all = inside.copy()
     idx = np.nonzero(inside)[0]
     if idx.size == 0:
-        return out, ok
+        return SymmetricRefinement(out, ok, inside_all, asym, asym.copy())
     c0 = pts[idx]
     org = origin[idx]
     n = len(idx)
@@ -127,8 +173,8 @@ def refine_symmetric(
     di = d.astype(np.int64)
     nn = np.arange(n)[:, None]
 
-    def residual(c: np.ndarray) -> np.ndarray:
-        """I(c + d) - I(c - d) for every corner and offset, (n, m).
+    def samples(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(I(c + d), I(c - d)) for every corner and offset, each (n, m).
 
         d is integer, so c + d and c - d share the sub-pixel phase t of c: both come from one
         copy of the patch shifted by t (separable 4-tap B-spline weights), read at integer
@@ -143,6 +189,11 @@ def refine_symmetric(
         by, bx = (i0[:, 1] - 1)[:, None], (i0[:, 0] - 1)[:, None]
         plus = shifted[nn, by + di[None, :, 1], bx + di[None, :, 0]]
         minus = shifted[nn, by - di[None, :, 1], bx - di[None, :, 0]]
+        return plus, minus
+
+    def residual(c: np.ndarray) -> np.ndarray:
+        """I(c + d) - I(c - d), (n, m)."""
+        plus, minus = samples(c)
         return plus - minus
 
     # Jacobian w.r.t. c, once (chord method): for a symmetric I, grad I(c - d) = -grad I(c + d),
@@ -194,4 +245,22 @@ def refine_symmetric(
     accept = good & ~pinned & (last < 20 * tol_px) & np.isfinite(c).all(axis=1) & (moved <= max_shift_px)
     out[idx[accept]] = c[accept]
     ok[idx[accept]] = True
-    return out, ok
+
+    # Evidence: how much of the window the symmetric model (with its light ramp) leaves unexplained.
+    plus, minus = samples(c)
+    r = plus - minus
+    p = np.einsum("nkm,nm->nk", solver, r)                       # remaining step and the ramp g
+    unexplained = r + p[:, 0, None] * jx + p[:, 1, None] * jy - 2.0 * (p[:, 2, None] * d[None, :, 0]
+                                                                     + p[:, 3, None] * d[None, :, 1])
+    wsum = wt.sum()
+    mean = (wt[None] * (plus + minus)).sum(axis=1, keepdims=True) / (2 * wsum)
+    contrast = np.sqrt((wt[None] * (0.5 * (plus + minus) - mean) ** 2).sum(axis=1) / wsum)
+    resid = np.sqrt((wt[None] * unexplained ** 2).sum(axis=1) / wsum)
+    peak = np.abs(unexplained).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = np.where(good & (contrast > 0), resid / contrast, np.nan)
+        peak_score = np.where(good & (contrast > 0), peak / contrast, np.nan)
+    asym[idx[accept]] = score[accept]
+    peak_all = np.full(len(pts), np.nan)
+    peak_all[idx[accept]] = peak_score[accept]
+    return SymmetricRefinement(out, ok, inside_all, asym, peak_all)

@@ -12,8 +12,11 @@ sampling, no pixel locking): on the simulator 0.007-0.013 px rms against 0.034-0
 cornerSubPix alone (``refine="subpix"``), for ~35 ms per 108-corner view. SB's own
 ``CALIB_CB_ACCURACY`` refinement was 2-10x *less* accurate than cornerSubPix and 4x slower
 (0.05-0.45 px, see ``bench camera``); it stays available as ``refine="sb_accuracy"``. ChArUco
-corners get the same two refinements, with windows that stay inside the white gap between
-the markers. Live preview (``fast=True``) stops after cornerSubPix.
+corners start from OpenCV's own corners (a second cornerSubPix in the small gap window made them
+worse) and get the symmetry fit with a window inside the white gap between the markers. Corners
+whose window is disturbed (a laser line, a glint: ``screen_corners``) or that the fit cannot
+locate are dropped from the view; ``Detection.note`` says so. Live preview (``fast=True``)
+stops after cornerSubPix.
 
 Point order is canonical: the board is seen from its printed side (x along rows, y along
 columns, handedness checked in the image), and for chessboards with an even x odd number of
@@ -37,7 +40,7 @@ import cv2
 import numpy as np
 
 from calibration_targets.spec import TargetSpec
-from core.calib.corner_refine import refine_symmetric
+from core.calib.corner_refine import refine_symmetric_detailed
 from core.errors import InputError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -67,6 +70,7 @@ class Detection:
         orientation_ambiguous: the board's half-turn cannot be told from the image.
         marker_corners: ChArUco only: list of (4, 2) detected marker corners (for overlays).
         time_s: detection wall time.
+        note: what the refinement dropped and why (``CornerScreen.note``), "" when nothing.
     """
 
     found: bool
@@ -79,6 +83,7 @@ class Detection:
     orientation_ambiguous: bool = False
     marker_corners: list = field(default_factory=list)
     time_s: float = 0.0
+    note: str = ""
 
     @property
     def n_points(self) -> int:
@@ -258,14 +263,59 @@ def refine_corners(grey: np.ndarray, pts: np.ndarray, cols: int, rows: int) -> n
     return refined
 
 
-def refine_corners_symmetric(fine: np.ndarray, pts: np.ndarray, spacing_px: float,
-                             half_rel: float = _SYMMETRIC_HALF_REL,
-                             half_range: tuple[int, int] = _SYMMETRIC_HALF_PX) -> np.ndarray:
-    """Point-symmetry refinement (``core.calib.corner_refine``) with a window of ``half_rel`` x
-    the corner spacing (px); corners it cannot refine keep their input position."""
-    half = int(np.clip(round(half_rel * spacing_px), *half_range))
-    refined, _ok = refine_symmetric(fine, pts, half)
-    return refined
+@dataclass
+class CornerScreen:
+    """Which corners survive the point-symmetry refinement (``screen_corners``).
+
+    Attributes:
+        points_px: (N, 2) refined corners (the input where a corner was not refined).
+        keep: (N,) use the corner. False where its window is disturbed (a thin bright line such
+            as a laser stripe, a glint or dirt off the corner's centre: peak asymmetry above
+            ``PEAK_ASYMMETRY_FACTOR`` x the view's median) or where the refinement failed
+            inside the image (its start from cornerSubPix is then not trustworthy either).
+            Corners too near the image border to be refined are kept as they were.
+        disturbed: (N,) dropped because of a disturbed window.
+        note: technician-readable summary ("" when every corner is kept).
+    """
+
+    points_px: np.ndarray
+    keep: np.ndarray
+    disturbed: np.ndarray
+    note: str = ""
+
+
+#: A corner whose peak asymmetry exceeds this many times the view's median is disturbed. On the
+#: simulator clean corners stay below 2x (noise 1-3 DN, blur 0.7-3 px); a laser line 1.5-8 px
+#: off a corner gives 3.6-9x.
+PEAK_ASYMMETRY_FACTOR = 2.5
+#: Fewest corners that must survive the screen (fraction of the detected ones); below it the
+#: refinement is distrusted as a whole (e.g. a very blurred view) and only cornerSubPix is used.
+MIN_KEPT_FRACTION = 0.5
+
+
+def screen_corners(fine: np.ndarray, pts: np.ndarray, half_px: int, drop_unrefined: bool = True) -> CornerScreen:
+    """Point-symmetry refinement (``core.calib.corner_refine``) of ``pts`` with a ``half_px``
+    window, and the corners to drop (see ``CornerScreen``). ``drop_unrefined=False`` keeps the
+    corners the refinement could not handle at their input positions (ChArUco: OpenCV's own
+    corners are good enough)."""
+    r = refine_symmetric_detailed(fine, pts, int(half_px))
+    peak = r.peak_asymmetry
+    med = float(np.nanmedian(peak[r.ok])) if r.ok.any() else float("nan")
+    disturbed = r.ok & np.isfinite(peak) & (peak > PEAK_ASYMMETRY_FACTOR * med) if np.isfinite(med) else \
+        np.zeros(len(pts), bool)
+    failed = r.inside & ~r.ok
+    drop = disturbed | (failed if drop_unrefined else np.zeros(len(pts), bool))
+    if len(pts) and (len(pts) - drop.sum()) < MIN_KEPT_FRACTION * len(pts):
+        return CornerScreen(r.points_px, np.ones(len(pts), bool), np.zeros(len(pts), bool),
+                            f"the point-symmetry refinement failed on {int(failed.sum() + disturbed.sum())} of "
+                            f"{len(pts)} corners (blurred or low-contrast view?); cornerSubPix positions are used")
+    parts = []
+    if disturbed.any():
+        parts.append(f"{int(disturbed.sum())} with a disturbed window (laser line, glare or dirt near the corner)")
+    if (failed & drop).any():
+        parts.append(f"{int((failed & drop).sum())} that could not be located to sub-pixel accuracy")
+    note = ("dropped " + " and ".join(parts) + f"; {int((~drop).sum())} of {len(pts)} corners used") if parts else ""
+    return CornerScreen(r.points_px, ~drop, disturbed, note)
 
 
 def _detect_chessboard(grey: np.ndarray, spec: TargetSpec, fast: bool, refine: str,
@@ -298,11 +348,18 @@ def _detect_chessboard(grey: np.ndarray, spec: TargetSpec, fast: bool, refine: s
         )
     if refine in ("symmetric", "subpix") or (fast and refine != "none"):
         pts = refine_corners(grey, pts, spec.cols, spec.rows)
-        if fine is not None:
-            pts = refine_corners_symmetric(fine, pts, _grid_spacing_px(pts, spec.cols, spec.rows))
     pts, ambiguous = canonical_chessboard_order(grey, pts, spec)
     ids = np.arange(spec.n_points)
-    return Detection(True, pts, spec.object_points(), ids, size, orientation_ambiguous=ambiguous)
+    obj = spec.object_points()
+    note = ""
+    if fine is not None:
+        half = int(np.clip(round(_SYMMETRIC_HALF_REL * _grid_spacing_px(pts, spec.cols, spec.rows)), *_SYMMETRIC_HALF_PX))
+        sc = screen_corners(fine, pts, half)
+        pts, ids, obj, note = sc.points_px[sc.keep], ids[sc.keep], obj[sc.keep], sc.note
+        if len(ids) < 4:
+            return Detection.failed(size, "the chessboard was found but too few of its corners could be located "
+                                          "precisely (" + sc.note + ")")
+    return Detection(True, pts, obj, ids, size, orientation_ambiguous=ambiguous, note=note)
 
 
 def _handedness(g: np.ndarray) -> float:
@@ -456,21 +513,32 @@ def _detect_charuco(grey: np.ndarray, spec: TargetSpec, fine: np.ndarray | None 
         det = Detection.failed(size, "the detected ChArUco corners lie on one line; show more of the board")
         det.marker_corners = markers
         return det
-    # Refine at full resolution with the same adaptive window as chessboards.
     spacing_px = _charuco_spacing_px(pts, ids, spec)
     # Keep the window inside the white gap between a corner and the markers next to it.
     gap = (spec.square_mm - spec.marker_mm) / 2 / spec.square_mm
     half = int(np.clip(round(0.9 * gap * spacing_px), 2, 15))
-    refined = cv2.cornerSubPix(grey, pts.astype(np.float32).reshape(-1, 1, 2).copy(), (half, half), (-1, -1),
-                               _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
-    moved = np.linalg.norm(refined - pts, axis=1) > spacing_px / 3
-    refined[moved] = pts[moved]
+    note = ""
     if fine is not None:
-        refined, _ok = refine_symmetric(fine, refined, max(2, half))
+        # OpenCV's corners are already refined; a second cornerSubPix in the small gap window
+        # made them worse (QA: 0.06 -> 0.11 px rms, single corners to 2 px). The symmetry fit
+        # starts from them, and keeps them where it cannot do better.
+        sc = screen_corners(fine, pts, max(2, half), drop_unrefined=False)
+        refined, note = sc.points_px[sc.keep], sc.note
+        ids = ids[sc.keep]
+    else:
+        refined = cv2.cornerSubPix(grey, pts.astype(np.float32).reshape(-1, 1, 2).copy(), (half, half), (-1, -1),
+                                   _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
+        moved = np.linalg.norm(refined - pts, axis=1) > spacing_px / 3
+        refined[moved] = pts[moved]
+    if len(ids) < MIN_CHARUCO_CORNERS:
+        det = Detection.failed(size, "the ChArUco board was found but too few of its corners could be located "
+                                     "precisely (" + note + ")")
+        det.marker_corners = markers
+        return det
     order = np.argsort(ids)
     ids, refined = ids[order], refined[order]
     obj = spec.object_points()[ids]
-    return Detection(True, refined, obj, ids, size, marker_corners=markers)
+    return Detection(True, refined, obj, ids, size, marker_corners=markers, note=note)
 
 
 def _charuco_spacing_px(pts: np.ndarray, ids: np.ndarray, spec: TargetSpec) -> float:

@@ -140,7 +140,9 @@ def test_wrong_board_size_is_refused_and_keeps_the_file(real_data, tmp_path, cap
     rc = main(args)
     cap = capsys.readouterr()
     assert rc == 2 and out.read_bytes() == before
-    assert "does not look right" in cap.err and "RMS reprojection error" in cap.err
+    # refused as implausible (since the symmetric corner refinement the sub-grid fits to a
+    # lower RMS, so the named problem is the undetermined focal length, not the RMS)
+    assert "does not look right" in cap.err and ("RMS reprojection error" in cap.err or "do not determine" in cap.err)
     assert "--cols 6 --rows 8" in cap.err and "is unchanged" in cap.err and "--force" in cap.err
     assert "NOT PLAUSIBLE" in cap.out and "wrote" not in cap.out
     assert main(args + ["--force"]) == 0

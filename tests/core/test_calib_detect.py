@@ -6,6 +6,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+from scipy.ndimage import distance_transform_edt
 
 from calibration_targets.spec import TargetSpec, find_target
 from core.calib.detect import detect_files, detect_target, list_images, read_image
@@ -140,7 +141,18 @@ def test_real_photos_detect(real_data):
     dets = detect_files(files, spec)
     assert len(dets) == 6
     assert sum(d.found for d in dets) == 6, [d.message for d in dets if not d.found]
-    for d in dets:  # sub-pixel corners on a 40 mm grid: neighbours 20-60 px apart
-        g = d.image_points.reshape(8, 6, 2)
+    for f, d in zip(files, dets):
+        full = detect_target(read_image(f), spec, refine="subpix")  # every corner, cornerSubPix only
+        g = full.image_points.reshape(8, 6, 2)  # sub-pixel corners on a 40 mm grid: neighbours 20-60 px apart
         step = np.linalg.norm(np.diff(g, axis=1), axis=2)
         assert 15 < step.min() and step.max() < 80
+        # The green laser line crosses the board in every photo (independent truth: green pixels).
+        img = read_image(f).astype(int)
+        laser = (img[..., 1] - img[..., 2]) > 60
+        dist = distance_transform_edt(~laser)
+        px = np.round(full.image_points).astype(int)
+        near = dist[px[:, 1], px[:, 0]]
+        dropped = np.setdiff1d(np.arange(48), d.point_ids)
+        assert d.n_points >= 40 and d.note, (f.name, d.n_points)
+        assert set(np.nonzero(near <= 5)[0]) <= set(dropped), (f.name, near[d.point_ids].min())
+        assert (near[dropped] > 20).sum() <= 3, (f.name, near[dropped])

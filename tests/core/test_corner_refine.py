@@ -1,6 +1,7 @@
 """Point-symmetry corner refinement against the renderer's exact corner projections."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -92,6 +93,14 @@ def test_charuco_corners_are_refined_too(cam):
     t = truth["corners_px"][sym.point_ids]
     assert _rms(sym.image_points - t) < 0.8 * _rms(sub.image_points - truth["corners_px"][sub.point_ids])
     assert _rms(sym.image_points - t) < 0.03
+    # ... and never worse than OpenCV's own ChArUco corners (QA issue 3, defect 2)
+    from core.calib.detect import _charuco_detector
+    _board, detector = _charuco_detector(spec)
+    raw, raw_ids, _m, _i = detector.detectBoard(img)
+    raw_err = np.linalg.norm(raw.reshape(-1, 2) - truth["corners_px"][raw_ids.ravel()], axis=1)
+    sym_err = np.linalg.norm(sym.image_points - t, axis=1)
+    assert _rms(sym.image_points - t) < 0.6 * float(np.sqrt((raw_err ** 2).mean()))
+    assert sym_err.max() <= max(raw_err.max(), 0.1)
 
 
 def test_sixteen_bit_image_is_refined_at_full_depth(tilted_views):
@@ -124,3 +133,50 @@ def test_start_up_to_0_4_px_off_converges_and_far_starts_are_kept(tilted_views):
     out_far, ok_far = refine_symmetric(img, far, 15)
     assert np.all(np.linalg.norm(out_far - far, axis=1) <= 0.5 + 1e-9)
     np.testing.assert_array_equal(out_far[~ok_far], far[~ok_far])
+
+
+def _with_laser_line(img: np.ndarray, a: np.ndarray, b: np.ndarray, offset_px: float) -> np.ndarray:
+    """A bright 3 px line (200 DN) through a..b, shifted ``offset_px`` sideways."""
+    v = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-v[1], v[0]])
+    p0, p1 = a - 200 * v + offset_px * n, b + 200 * v + offset_px * n
+    layer = np.zeros(img.shape[:2], np.float32)
+    cv2.line(layer, tuple(np.round(p0 * 16).astype(int)), tuple(np.round(p1 * 16).astype(int)), 1.0, 3,
+             cv2.LINE_AA, shift=4)
+    layer = cv2.GaussianBlur(layer, (0, 0), 1.0) * 1.6
+    return np.clip(img.astype(np.float32) + 200 * layer, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("offset_px", [1.5, 5.0])
+def test_laser_line_over_the_board_drops_the_disturbed_corners(tilted_views, offset_px):
+    """cornerSubPix follows a laser line 1-5 px beside a corner column (QA issue 3, defect 1);
+    those corners are dropped, every kept corner stays accurate and clean views lose nothing."""
+    spec, views = tilted_views
+    img, truth = views[0]
+    clean = detect_target(img, spec)
+    assert clean.n_points == spec.n_points and clean.note == ""
+    grid = truth.reshape(spec.rows, spec.cols, 2)
+    lit = _with_laser_line(img, grid[0, 5], grid[-1, 5], offset_px)
+    assert np.abs(detect_target(lit, spec, refine="subpix").image_points[5::spec.cols] - grid[:, 5]).max() > 0.5
+    det = detect_target(lit, spec)
+    assert det.found and ("disturbed" in det.note or "could not be located" in det.note)
+    column = set(range(5, spec.n_points, spec.cols))
+    dropped = set(range(spec.n_points)) - set(det.point_ids.tolist())
+    assert len(dropped & column) >= spec.rows - 1 and len(dropped - column) <= 2, sorted(dropped)
+    err = np.linalg.norm(det.image_points - truth[det.point_ids], axis=1)
+    assert err.max() < 0.06
+
+
+def test_real_photos_with_the_laser_line_calibrate_on_every_view(real_data):
+    """The six real photos have a green laser line across the board: with the disturbed corners
+    dropped every view fits (before: pose_5 was rejected as an outlier and the RMS was 0.18 px)."""
+    from core.calib.detect import detect_files, list_images
+    from core.calib.intrinsics import calibrate_intrinsics
+
+    spec = find_target("chessboard_6x8_40mm")
+    dets = detect_files(list_images(real_data / "laser_on_chessboard"), spec)
+    res = calibrate_intrinsics(dets)
+    assert len(res.used) == 6, [v.reason for v in res.rejected]
+    assert res.rms_px < 0.12
+    # the source repository's own values (independent): fx 514.41, fy 685.93
+    assert abs(res.camera.fx - 514.41) / 514.41 < 0.05 and abs(res.camera.fy - 685.93) / 685.93 < 0.05
