@@ -12,7 +12,8 @@ distortion, blur, shot + read noise, cluttered background) at designed poses
   detections without the symmetry refinement;
 - **SB-accuracy**: plain ``cv2.calibrateCamera`` on ``findChessboardCornersSB(CALIB_CB_ACCURACY)``
   detections (what the issue suggested), to show the detection difference.
-The detection error against the renderer's exact corners (px rms) is printed per method.
+The detection error against the renderer's exact corners (px rms) is printed per method, and
+the views column counts the corners the weldscope detector kept (it drops disturbed ones).
 
 Printed per set: focal error (%), principal-point error (px), model error (px, max over the
 image of the distance between true and estimated projections after aligning a small camera
@@ -167,7 +168,8 @@ def main(argv: list[str]) -> int:
             label = f"{cam_name} {n}v {sigma:g}DN b{blur:g}" + (" random poses" if design == "random" else "")
             rows.append((label, "weldscope", detection_rms_px(dets, truth), f_e, f_sd, pp_e, pp_sd, m_e, res.rms_px,
                          res.holdout_rms_px if res.holdout_rms_px is not None else float("nan"), t_solve,
-                         f"{sum(d.found for d in dets)}/{n}"))
+                         f"{sum(d.found for d in dets)}/{n} ({sum(d.n_points for d in dets if d.found)}/"
+                         f"{spec.n_points * sum(d.found for d in dets)} pts)"))
             rms_b, Kb, db = plain_calibrate(dets, cam.size)
             t_b = best_time(lambda: plain_calibrate(dets, cam.size), repeat=3)
             fb, ppb, mb = _errors(cam, Kb, db)
