@@ -8,6 +8,10 @@ not graded; ``make_cell(speed_mm_s=2.5)`` gives a graded pass);
 every frame is the camera image of the laser line (1280x1024, 8 bit, shot + read noise) with
 ground truth. Frame timestamps are scene time: a realtime source delivers frames as fast as they
 render up to that rate, so the demo may run slower than real time but its data stay consistent.
+Frame i is a function of (seed, i) only: its sensor noise comes from ``default_rng((seed, i))``.
+The simulator's helper thread (``core.sim.laser.worker_pool``) casts half of the coarse rays and
+then draws that noise (``core.sim.sensor.draw_normals``) while this thread renders the laser band,
+which uses the second core without changing a value.
 
 Frame.meta: ``encoder_mm`` (travel), ``T_work_sensor`` (4x4, mm), ``truth``:
 ``stripe_v_px`` (per column, NaN where the line is not visible) and ``profile_work_mm``
@@ -15,14 +19,16 @@ Frame.meta: ``encoder_mm`` (travel), ``T_work_sensor`` (4x4, mm), ``truth``:
 """
 from __future__ import annotations
 
+from concurrent.futures import Future
+
 import numpy as np
 
 from core.camera import make_T
 from core.frame import Frame
-from core.sim.laser import render_laser_view
+from core.sim.laser import _render_laser_view, on_helper_thread, worker_pool
 from core.sim.profile_sensor import ProfileSensorRig
 from core.sim.scenes import register_scene
-from core.sim.sensor import expose
+from core.sim.sensor import draw_normals, expose_with_normals
 from core.sim.workpiece import HeightGrid, bead_on_plate
 
 
@@ -53,9 +59,26 @@ class LaserScanScene:
         T_ws = self.T_work_sensor(index)
         T_cam_work = self.rig.T_cam_sensor @ np.linalg.inv(T_ws)
         laser = self.rig.laser_in(T_ws) if self.laser_on else None
-        out = render_laser_view(self.camera, T_cam_work, self.work, laser, seed=self.seed)
-        rng = np.random.default_rng((self.seed, index))
-        img = expose(out.radiance, rng, read_noise_dn=self.read_noise_dn, gain=self.gain, blur_sigma_px=0.6)
+        # The noise of frame `index` comes from default_rng((seed, index)); the helper thread draws
+        # it while this thread renders the laser band (after both have cast the coarse rays).
+        noise: list[Future] = []
+        shape = (self.camera.height, self.camera.width)
+
+        def draw_noise() -> None:
+            rng = np.random.default_rng((self.seed, index))
+            if on_helper_thread():  # rendered on the helper thread itself: draw inline
+                done: Future = Future()
+                done.set_result(draw_normals(rng, shape))
+                noise.append(done)
+            else:
+                noise.append(worker_pool().submit(draw_normals, rng, shape))
+
+        try:
+            out = _render_laser_view(self.camera, T_cam_work, self.work, laser, seed=self.seed, after_coarse=draw_noise)
+        finally:
+            normals = noise[0].result() if noise else None  # (also when the render raised: no stray work)
+        img = expose_with_normals(out.radiance, normals, read_noise_dn=self.read_noise_dn, gain=self.gain,
+                                  blur_sigma_px=0.6)
         truth = {
             "stripe_v_px": out.stripe_v_px.tolist(),
             "profile_work_mm": out.stripe_points_mm[::8].tolist(),

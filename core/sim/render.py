@@ -11,6 +11,7 @@ Radiance is in relative units, 1.0 = the exposure that just saturates the sensor
 """
 from __future__ import annotations
 
+import contextlib
 from typing import Callable
 
 import numpy as np
@@ -108,6 +109,10 @@ def world_ray_components(camera: CameraModel, T_cam_world: np.ndarray, supersamp
     return o, dx, dy, dz, inv_dz
 
 
+_DENSE_FRACTION = 0.5  # active share of rays above which a secant step works on whole arrays
+_no_errstate = contextlib.nullcontext()
+
+
 def secant_heightfield(
     o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, inv_dz: np.ndarray,
     height: HeightFn, z_guess: float, iterations: int = 10, tol_mm: float = 1e-4,
@@ -121,6 +126,89 @@ def secant_heightfield(
     ``refine_where(x, y, z)`` does not select them. Returns (t, f(t), bad) where bad marks rays
     parallel to the planes.
     """
+
+    in_place = all(np.asarray(a).dtype == np.float32 for a in (o, dx, dy, dz, inv_dz))
+
+    def f(t: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
+        # (o_z + t d_z) - height(o_x + t d_x, o_y + t d_y), in place for float32 rays (same values)
+        ddx, ddy, ddz = (dx, dy, dz) if idx is None else (dx[idx], dy[idx], dz[idx])
+        if not in_place:
+            return (o[2] + t * ddz) - height(o[0] + t * ddx, o[1] + t * ddy)
+        x = t * ddx
+        x += o[0]
+        y = t * ddy
+        y += o[1]
+        z = t * ddz
+        z += o[2]
+        hz = height(x, y)
+        if isinstance(hz, np.ndarray) and hz.dtype == z.dtype and hz.shape == z.shape:
+            z -= hz
+            return z
+        return z - hz  # a height function of another dtype: numpy's promotion, as before
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (np.float32(z_guess) - o[2]) * inv_dz
+        t1 = (np.float32(z_guess - 1.0) - o[2]) * inv_dz
+    bad = ~(np.isfinite(t0) & np.isfinite(t1))
+    if bad.any():
+        t0[bad] = 0.0
+        t1[bad] = 0.0
+    f0, f1 = f(t0, None), f(t1, None)
+    tol = np.float32(tol_mm)
+    idx = None
+    n = t0.size
+    for _ in range(iterations):
+        # While most rays are still active, iterate on the whole arrays and keep the converged
+        # rays' values with masked copies (cheaper than gathering and scattering nearly all of
+        # them); each active ray gets exactly the same arithmetic either way.
+        dense = idx is not None and idx.size > _DENSE_FRACTION * n
+        if idx is None or dense:
+            ta, fa, tb, fb = t0, f0, t1, f1
+        else:
+            ta, fa, tb, fb = t0[idx], f0[idx], t1[idx], f1[idx]
+        with np.errstate(invalid="ignore", over="ignore") if dense else _no_errstate:
+            denom = fb - fa
+            safe = np.abs(denom) > 1e-9
+            step = np.divide(fb * (tb - ta), denom, out=np.zeros_like(tb), where=safe)
+            tn = tb - step
+            fn = f(tn, None if dense else idx)
+        if idx is None:
+            t0, f0, t1, f1 = t1, f1, tn, fn
+            idx = np.flatnonzero(np.abs(fn) > tol)
+        elif dense:
+            active = np.zeros(n, bool)
+            active[idx] = True
+            np.copyto(t0, t1, where=active)
+            np.copyto(f0, f1, where=active)
+            np.copyto(t1, tn, where=active)
+            np.copyto(f1, fn, where=active)
+            with np.errstate(invalid="ignore"):
+                idx = np.flatnonzero(active & (np.abs(fn) > tol))
+        else:
+            t0[idx], f0[idx], t1[idx], f1[idx] = tb, fb, tn, fn
+            idx = idx[np.abs(fn) > tol]
+        if idx.size and coarse_tol_mm > tol_mm:
+            coarse_ok = np.abs(f1[idx]) < np.float32(coarse_tol_mm)
+            if coarse_ok.any():
+                if refine_where is None:
+                    idx = idx[~coarse_ok]
+                else:
+                    ti = t1[idx]
+                    keep = refine_where(o[0] + ti * dx[idx], o[1] + ti * dy[idx], o[2] + ti * dz[idx])
+                    idx = idx[~coarse_ok | keep]
+        if idx.size == 0:
+            break
+    return t1, f1, bad
+
+
+def _secant_heightfield_reference(
+    o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, inv_dz: np.ndarray,
+    height: HeightFn, z_guess: float, iterations: int = 10, tol_mm: float = 1e-4,
+    refine_where: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    coarse_tol_mm: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``secant_heightfield`` as first written (gathers the active rays in every step); kept as the
+    reference that the faster version is tested and benchmarked against. Same arguments and result."""
 
     def f(t: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
         if idx is None:

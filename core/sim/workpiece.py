@@ -13,6 +13,9 @@ import cv2
 import numpy as np
 
 
+_REMAP_WIDTH = 4096  # points per row of a cv2.remap lookup block
+
+
 @dataclass
 class HeightGrid:
     """Heights ``z[i, j]`` (mm) at ``x = x0 + j*dx``, ``y = y0 + i*dx``; reflectance ``albedo`` likewise.
@@ -44,17 +47,25 @@ class HeightGrid:
         return (self.x0, self.x0 + (nx - 1) * self.dx, self.y0, self.y0 + (ny - 1) * self.dx)
 
     def _lookup(self, grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        mx = ((np.asarray(x, np.float32) - np.float32(self.x0)) / np.float32(self.dx)).astype(np.float32)
-        my = ((np.asarray(y, np.float32) - np.float32(self.y0)) / np.float32(self.dx)).astype(np.float32)
+        # grid coordinates (x - x0) / dx in float32, computed in place (one temporary each)
+        mx = np.subtract(np.asarray(x, np.float32), np.float32(self.x0), dtype=np.float32)
+        mx /= np.float32(self.dx)
+        my = np.subtract(np.asarray(y, np.float32), np.float32(self.y0), dtype=np.float32)
+        my /= np.float32(self.dx)
         shape = mx.shape
-        mx2 = mx.reshape(shape[0], -1) if mx.ndim >= 2 else mx.reshape(1, -1)
-        my2 = my.reshape(mx2.shape)
-        out = np.empty(mx2.shape, np.float32)
-        # OpenCV remap is limited to 32767 columns: process in chunks.
-        step = 32000
-        for c in range(0, mx2.shape[1], step):
-            out[:, c:c + step] = cv2.remap(grid, mx2[:, c:c + step], my2[:, c:c + step], cv2.INTER_LINEAR,
-                                           borderMode=cv2.BORDER_REPLICATE)
+        mx, my = mx.ravel(), my.ravel()
+        out = np.empty(mx.size, np.float32)
+        # cv2.remap is limited to 32767 columns and parallelises over rows: look the points up as
+        # a (rows, 4096) block plus one short row (bilinear interpolation is per point, so the
+        # layout does not change any value).
+        c = _REMAP_WIDTH
+        head = (mx.size // c) * c
+        if head:
+            cv2.remap(grid, mx[:head].reshape(-1, c), my[:head].reshape(-1, c), cv2.INTER_LINEAR,
+                      dst=out[:head].reshape(-1, c), borderMode=cv2.BORDER_REPLICATE)
+        if head < mx.size:
+            out[head:] = cv2.remap(grid, mx[head:].reshape(1, -1), my[head:].reshape(1, -1), cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE).ravel()
         return out.reshape(shape)
 
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -72,7 +83,22 @@ class HeightGrid:
         """Unit surface normals (..., 3) in the workpiece frame."""
         gx, gy = self.gradient(x, y)
         n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        # |n| summed x^2 + y^2 + z^2 in np.linalg.norm's order, without its slow length-3 reduction
+        norm = np.sqrt((n[..., 0] * n[..., 0] + n[..., 1] * n[..., 1]) + n[..., 2] * n[..., 2])
+        return n / norm[..., None]
+
+    def z_max(self) -> float:
+        """Highest surface point (mm; NaN samples ignored), cached per ``z`` array (do not edit ``z``
+        in place after rendering; assign a new array instead)."""
+        cached = self.__dict__.get("_z_max")
+        if cached is None or cached[0] is not self.z:
+            cached = (self.z, float(np.nanmax(self.z)))
+            self.__dict__["_z_max"] = cached
+        return cached[1]
+
+    def albedo_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Diffuse albedo at x, y (the first half of ``reflectance``, without the shininess lookup)."""
+        return self._lookup(self.albedo, x, y) if self.albedo is not None else np.full(np.shape(x), 0.6, np.float32)
 
     def reflectance(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(albedo, shininess) at x, y."""
