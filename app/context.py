@@ -76,11 +76,24 @@ class AppContext(QObject):
         return json.loads(p.read_text(encoding="utf-8")) if p else None
 
     def load_camera(self):
-        """The current camera calibration as a core.camera.CameraModel, or None."""
-        from core.camera import CameraModel
+        """The current camera calibration as a core.camera.CameraModel, or None when none is set.
 
-        d = self.load_json("camera")
-        return CameraModel.from_dict(d) if d else None
+        The file gets the checks of ``core.calib.camera_file.load_camera_calibration`` (schema
+        version, kind, camera matrix, distortion, image size). A damaged or incompatible file
+        raises that InputError / CompatibilityError (a message naming the file and what to do),
+        after showing it in the main window's status bar (``status_message``); the image-size
+        check against a live image is the caller's (``CameraModel.check_size``)."""
+        from core.calib.camera_file import load_camera_calibration
+        from core.errors import WeldscopeError
+
+        path = self.calibration_path("camera")
+        if path is None:
+            return None
+        try:
+            return load_camera_calibration(path).camera
+        except WeldscopeError as exc:
+            self.status_message.emit(f"Camera calibration not usable: {exc}")
+            raise
 
     # ------------------------------------------------------------- source
     def request_source(self, spec: str) -> None:

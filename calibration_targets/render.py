@@ -1,8 +1,10 @@
 """Printable targets at exact scale: PDF (reportlab) and SVG, with a 100 mm scale bar and a label.
 
 The page holds the pattern with its white margin, a label naming the spec (so the printout
-says what it is), the board axes, and a 100 mm scale bar with 10 mm ticks: measure it after
-printing; if it is not 100 mm the printer scaled the page and the square size is wrong.
+says what it is) and its page size with the smallest ISO / US paper it fits, the board axes,
+and a 100 mm scale bar with 10 mm ticks: measure it after printing; if it is not 100 mm the
+printer scaled the page and the square size is wrong. ``page_advice(page_mm)`` gives the same
+page facts (size, smallest papers, a warning when larger than A4) for the command line.
 
 Geometry is built once as primitives in page millimetres (origin top-left, y down) and written
 by either back end, so the PDF and the SVG are the same drawing.
@@ -27,6 +29,108 @@ FONT = "Helvetica"       # PDF standard font; the SVG asks for Helvetica/Arial (
 LABEL_PT_MM, NOTE_PT_MM, BAR_TEXT_MM = 3.2, 2.2, 3.0   # font sizes (mm)
 BAR_TEXT = "100 mm"
 BAR_TEXT_GAP_MM = 2.0
+
+
+# Standard cut-sheet papers, portrait (w, h) mm, smallest first within each family.
+ISO_PAPERS_MM = (("A4", (210.0, 297.0)), ("A3", (297.0, 420.0)), ("A2", (420.0, 594.0)),
+                 ("A1", (594.0, 841.0)), ("A0", (841.0, 1189.0)))
+US_PAPERS_MM = (("Letter", (215.9, 279.4)), ("Legal", (215.9, 355.6)), ("Tabloid", (279.4, 431.8)),
+                ("ANSI C", (431.8, 558.8)), ("ANSI D", (558.8, 863.6)))
+
+
+@dataclass(frozen=True)
+class PaperFit:
+    """A standard paper a page fits on at 100 % scale: ``name`` ("A3"), ``orientation``
+    ("portrait" or "landscape") and the paper's (w, h) mm in that orientation."""
+
+    name: str
+    orientation: str
+    size_mm: tuple[float, float]
+
+    def __str__(self) -> str:
+        return f"{self.name} {self.orientation}"
+
+
+def smallest_paper(page_mm: tuple[float, float], papers=ISO_PAPERS_MM) -> PaperFit | None:
+    """The smallest paper of ``papers`` that holds a page of ``page_mm`` = (w, h) mm unscaled,
+    in the orientation of the page (portrait when w <= h) if it fits that way; None when the
+    page is larger than every paper of the list."""
+    pw, ph = page_mm
+    tol = 1e-6
+    for name, (w, h) in papers:
+        turns = (("portrait", (w, h)), ("landscape", (h, w)))
+        if pw > ph:
+            turns = turns[::-1]
+        for orient, (a, b) in turns:
+            if pw <= a + tol and ph <= b + tol:
+                return PaperFit(name, orient, (a, b))
+    return None
+
+
+@dataclass(frozen=True)
+class PageAdvice:
+    """What a technician needs to print a page at 100 %: its size and the smallest ISO and
+    US papers it fits on (None: larger than A0 / ANSI D)."""
+
+    page_mm: tuple[float, float]
+    iso: PaperFit | None
+    us: PaperFit | None
+
+    @property
+    def fits_a4(self) -> bool:
+        return self.iso is not None and self.iso.name == "A4"
+
+    @property
+    def fits_letter(self) -> bool:
+        return self.us is not None and self.us.name == "Letter"
+
+    @property
+    def size_text(self) -> str:
+        """"312.5 x 253.5 mm" (width x height)."""
+        return f"{self.page_mm[0]:.1f} x {self.page_mm[1]:.1f} mm"
+
+    def papers_text(self) -> str:
+        """"A3 landscape or Tabloid landscape" (the smallest ISO and US papers it fits)."""
+        names = [str(p) for p in (self.iso, self.us) if p is not None]
+        if not names:
+            return "no standard paper (larger than A0): use a plotter or a smaller target"
+        return " or ".join(names)
+
+    def note(self) -> str:
+        """The page line printed on the target itself."""
+        if self.iso is None and self.us is None:
+            return f"page {self.size_text}, larger than A0"
+        return f"page {self.size_text} (fits {self.papers_text()})"
+
+    def summary(self) -> str:
+        """The CLI line: the page size and the smallest papers it fits."""
+        orient = "landscape" if self.page_mm[0] > self.page_mm[1] else "portrait"
+        if self.iso is None and self.us is None:
+            return f"page {self.size_text} ({orient}): larger than any standard paper (A0, ANSI D)."
+        return f"page {self.size_text} ({orient}); smallest paper it fits: {self.papers_text()}."
+
+    def warning(self) -> str | None:
+        """A warning when the page is larger than A4, else None."""
+        if self.fits_a4:
+            return None
+        where = f"Print it on {self.papers_text()}" if (self.iso or self.us) else "Use a plotter"
+        return (f"the page ({self.size_text}) is larger than A4 (210 x 297 mm): printed at 100 % on A4 the board "
+                f"is cut off, and 'fit to page' shrinks it to the wrong square size. {where} at 100 %, "
+                "or choose a smaller board (--square-mm / --spacing-mm, fewer --cols/--rows).")
+
+
+    def letter_note(self) -> str | None:
+        """A note when the page fits A4 but not US Letter, else None."""
+        if self.fits_a4 and not self.fits_letter:
+            return (f"the {self.size_text} page fits A4 but not US Letter (215.9 x 279.4 mm): print it on A4 "
+                    f"or {self.us or 'larger paper'}; on Letter its edges would be cut off.")
+        return None
+
+
+def page_advice(page_mm: tuple[float, float]) -> PageAdvice:
+    """The page size and the smallest ISO and US papers it fits on (see PageAdvice)."""
+    page_mm = (float(page_mm[0]), float(page_mm[1]))
+    return PageAdvice(page_mm, smallest_paper(page_mm, ISO_PAPERS_MM), smallest_paper(page_mm, US_PAPERS_MM))
 
 
 def text_width_mm(text: str, size_mm: float) -> float:
@@ -115,8 +219,12 @@ def _marker_prims(spec: TargetSpec, ox: float, oy: float) -> list[Prim]:
     return prims
 
 
-def _label_lines(spec: TargetSpec, width_mm: float) -> tuple[list[str], list[str]]:
-    extra = (spec.description + " - " if spec.description else "") + \
+def _label_lines(spec: TargetSpec, width_mm: float,
+                 page_mm: tuple[float, float] | None = None) -> tuple[list[str], list[str]]:
+    """Label and note lines wrapped to ``width_mm``; the note states the page size (and the
+    smallest papers it fits) when ``page_mm`` is given."""
+    page = (page_advice(page_mm).note() + "; ") if page_mm is not None else ""
+    extra = (spec.description + " - " if spec.description else "") + page + \
         "print at 100 % (no 'fit to page'); the bar below must measure 100 mm"
     return wrap_text(spec.label(), LABEL_PT_MM, width_mm), wrap_text(extra, NOTE_PT_MM, width_mm)
 
@@ -141,7 +249,15 @@ def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[
     need_w = content_w + 2 * (PAGE_MARGIN_MM + pad)
     need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
     if page == "auto":
+        # The note states the page size, and its wrapping sets the page height: grow the page
+        # until the note that names it fits (monotone, so this ends within a few passes).
         pw, ph = need_w, need_h
+        for _ in range(20):
+            lab, note = _label_lines(spec, content_w, (pw, ph))
+            need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
+            if need_h <= ph + 1e-9:
+                break
+            ph = need_h
     else:
         if isinstance(page, str):
             if page not in PAGES_MM:
@@ -153,12 +269,16 @@ def layout(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[
             name = f"{pw:g}x{ph:g} mm"
         if need_w > need_h and ph > pw:
             pw, ph = ph, pw  # landscape
+        lab, note = _label_lines(spec, content_w, (pw, ph))
+        need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
         if need_w > pw or need_h > ph:
+            fit = page_advice((need_w, need_h)).iso
+            larger = f"--page {fit.name}" if fit is not None and fit.name in PAGES_MM else "a larger page"
             raise InputError(
                 f"The target needs {need_w:.0f} x {need_h:.0f} mm (pattern, margin, label) but the {name} page is "
-                f"{pw:.0f} x {ph:.0f} mm. Choose a larger page (--page A3), 'auto', or smaller squares/spacing.")
+                f"{pw:.0f} x {ph:.0f} mm. Choose a larger page ({larger}), 'auto', or smaller squares/spacing.")
         # A larger page: the text may use its whole printable width.
-        lab, note = _label_lines(spec, pw - 2 * (PAGE_MARGIN_MM + pad))
+        lab, note = _label_lines(spec, pw - 2 * (PAGE_MARGIN_MM + pad), (pw, ph))
         need_h = sheet_h + _label_height_mm(len(lab), len(note)) + 2 * (PAGE_MARGIN_MM + pad)
     text_w = max([text_width_mm(t, LABEL_PT_MM) for t in lab] + [text_width_mm(t, NOTE_PT_MM) for t in note])
     block_w = min(max(content_w, text_w), pw - 2 * (PAGE_MARGIN_MM + pad))
@@ -303,6 +423,11 @@ def _pdf(page: tuple[float, float], prims: list[Prim], title: str) -> bytes:
     c.showPage()
     c.save()
     return buf.getvalue()
+
+
+def page_size_mm(spec: TargetSpec, page: str | tuple[float, float] = "auto") -> tuple[float, float]:
+    """(w, h) mm of the page ``render_target(spec, ..., page)`` writes."""
+    return layout(spec, page)[0]
 
 
 def render_target(spec: TargetSpec, out: str | Path, page: str | tuple[float, float] = "auto") -> Path:

@@ -60,7 +60,7 @@ def spec_from_args(args: argparse.Namespace, kind: str | None = None) -> TargetS
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from calibration_targets.render import render_target
+    from calibration_targets.render import page_advice, page_size_mm, render_target
 
     if args.kind == "list":
         targets = standard_targets()
@@ -79,16 +79,38 @@ def _handler(args: argparse.Namespace) -> int:
     if not args.out:
         raise InputError("Give the output file: --out FILE.pdf or --out FILE.svg.")
     path = render_target(spec, args.out, page=args.page)
+    advice = page_advice(page_size_mm(spec, args.page))
     if args.save_definition:
         spec.save(args.save_definition)
     if args.json:
-        print(json.dumps({"out": str(path), "target": spec.to_dict()}, indent=2))
+        print(json.dumps({"out": str(path), "target": spec.to_dict(), **_page_json(advice)}, indent=2))
     else:
         print(f"wrote {path}: {spec.label()}")
-        print("Print at 100 % scale (no 'fit to page') and measure the 100 mm bar before use.")
+        _print_page(advice)
         if args.save_definition:
             print(f"wrote definition {args.save_definition}")
     return 0
+
+
+def _page_json(advice) -> dict:
+    """The page facts for --json: size (mm), smallest ISO / US paper, and the warning (or null)."""
+    def paper(p):
+        return None if p is None else {"name": p.name, "orientation": p.orientation, "size_mm": list(p.size_mm)}
+
+    return {"page_mm": [round(advice.page_mm[0], 2), round(advice.page_mm[1], 2)],
+            "smallest_paper": {"iso": paper(advice.iso), "us": paper(advice.us)},
+            "fits_a4": advice.fits_a4, "warning": advice.warning()}
+
+
+def _print_page(advice) -> None:
+    """The page size, the smallest paper it fits, a warning when it is larger than A4, and how to print."""
+    print(advice.summary())
+    warning = advice.warning()
+    if warning:
+        print(f"WARNING: {warning}")
+    elif advice.letter_note():
+        print(f"note: {advice.letter_note()}")
+    print("Print at 100 % scale (no 'fit to page') and measure the 100 mm bar before use.")
 
 
 def _is_dot_matrix_file(kind: str) -> bool:
@@ -103,17 +125,19 @@ def _is_dot_matrix_file(kind: str) -> bool:
 
 def _dot_matrix(args: argparse.Namespace) -> int:
     """The preset-stereo dot-matrix target (1 mm pitch, red origin dot) by name or definition file."""
-    from calibration_targets.dot_matrix import find_dot_target, write_printable
+    from calibration_targets.dot_matrix import A4_MM, find_dot_target, write_printable
+    from calibration_targets.render import page_advice
 
     target = find_dot_target(None if args.kind == "dot-matrix" else args.kind)
     if not args.out:
         raise InputError("Give the output file: --out FILE.pdf or --out FILE.svg.")
     path = write_printable(target, args.out)
+    advice = page_advice(A4_MM)                 # write_printable lays the dot matrix out on A4
     if args.json:
-        print(json.dumps({"out": str(path), "target": args.kind}, indent=2))
+        print(json.dumps({"out": str(path), "target": args.kind, **_page_json(advice)}, indent=2))
     else:
         print(f"wrote {path}: dot-matrix target '{args.kind}'")
-        print("Print at 100 % scale (no 'fit to page') and measure the 100 mm bar before use.")
+        _print_page(advice)
     return 0
 
 

@@ -579,26 +579,18 @@ def blob_detector_for(size: tuple[int, int], spec: TargetSpec | None = None):
 
 
 def _detect_circles(grey: np.ndarray, spec: TargetSpec, fast: bool) -> Detection:
+    """Circle grids via ``core.calib.circle_grid.find_circle_grid`` (fallback searches, then
+    darkness-weighted centre refinement; the perspective bias of the centres is corrected in
+    ``calibrate_intrinsics(target=spec)``, ``core.calib.circle_bias``)."""
+    from core.calib.circle_grid import find_circle_grid
+
     size = image_size_of(grey)
-    flags = cv2.CALIB_CB_ASYMMETRIC_GRID if spec.kind == "acircles" else cv2.CALIB_CB_SYMMETRIC_GRID
-    detector = blob_detector_for(size, spec)
-    ok, c = cv2.findCirclesGrid(grey, spec.pattern_size, flags=flags, blobDetector=detector)
-    if not ok and not fast:
-        ok, c = cv2.findCirclesGrid(grey, spec.pattern_size, flags=flags | cv2.CALIB_CB_CLUSTERING,
-                                    blobDetector=detector)
-    if not ok or c is None:
+    pts = find_circle_grid(grey, spec, fast)
+    if pts is None:
         return Detection.failed(
             size, f"no {spec.label()} found (check that every circle is in view, sharp and evenly lit)")
-    pts = c.reshape(-1, 2).astype(np.float64)
-    g = pts.reshape(spec.rows, spec.cols, 2)
-    ambiguous = False
-    if spec.kind == "circles":
-        if _handedness(g) < 0:
-            g = g[:, ::-1]
-        pts = _origin_near_top_left(g)
-        ambiguous = True
-    return Detection(True, pts, spec.object_points(), np.arange(spec.n_points), size,
-                     orientation_ambiguous=ambiguous)
+    return Detection(True, np.asarray(pts, np.float64).reshape(-1, 2), spec.object_points(), np.arange(spec.n_points),
+                     size, orientation_ambiguous=spec.kind == "circles")
 
 
 def diagnose_circles(grey: np.ndarray, spec: TargetSpec) -> str:

@@ -18,11 +18,12 @@ Units: px for image quantities, mm for the board; distortion in OpenCV's order
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
+from core.calib.circle_bias import CIRCLE_KINDS, circle_centre_bias_px
 from core.calib.coverage import CoverageMap, estimate_board_pose, guess_focal_px, nominal_K, tilt_of
 from core.calib.detect import Detection
 from core.camera import CameraModel, T_from_rvec_tvec
@@ -30,6 +31,11 @@ from core.errors import CalibrationError, InputError
 from core.progress import Progress, report
 
 MIN_VIEWS = 3
+#: Fewer used views than this make a result implausible (refused unless forced): with 3
+#: views the principal point and k2 are barely determined (a 3-view solve on the simulator
+#: was off by 2.2 px in cx, 3.4 of its own sigma, and 70 % in k2 while its RMS looked fine).
+#: 4 views still pass (with the "Only 4 views" warning); 5 would be stricter, see docs.
+MIN_PLAUSIBLE_VIEWS = 4
 RECOMMENDED_VIEWS = 10
 #: Smallest largest-tilt (deg) of a set before it is called fronto-parallel.
 MIN_TILT_DEG = 8.0
@@ -48,6 +54,11 @@ MAX_FOCAL_REL_STD = 0.05
 MAX_PP_REL_STD = 0.10
 #: A distortion coefficient whose |value| is below this many sigma is "not determined".
 DETERMINED_SIGMA = 2.0
+
+#: Circle grids: at most this many bias-correction passes (re-solves), stopping when the bias
+#: estimate changes by less than ``BIAS_TOL_PX`` between passes (see ``core.calib.circle_bias``).
+MAX_BIAS_PASSES = 5
+BIAS_TOL_PX = 1e-3
 
 _FIX_ALL_DIST = (cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST)
 
@@ -123,6 +134,9 @@ class IntrinsicsResult:
             ``plausibility_problems``. A result with problems must not be saved unless forced.
         n_images: views given (readable or not); n_detected: views with the target found.
         model_note: why ``auto`` chose the model (empty otherwise).
+        circle_bias_max_px: circle grids solved with ``target``: the largest perspective bias
+            (px) subtracted from a detected circle centre (0 otherwise).
+        circle_bias_passes: how many bias-corrected re-solves were run (0: no correction).
     """
 
     camera: CameraModel
@@ -141,6 +155,8 @@ class IntrinsicsResult:
     n_images: int = 0
     n_detected: int = 0
     model_note: str = ""
+    circle_bias_max_px: float = 0.0
+    circle_bias_passes: int = 0
 
     @property
     def plausible(self) -> bool:
@@ -186,6 +202,10 @@ class IntrinsicsResult:
             "distortion: " + ", ".join(f"{n} {v:.5g}" for n, v in zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), d)),
             f"corner coverage of the image: {self.coverage_fraction:.0%}; largest board tilt: {self.max_tilt_deg:.0f} deg",
         ]
+        if self.circle_bias_passes:
+            lines.append(f"circle centres corrected for the perspective bias of round dots (largest "
+                         f"{self.circle_bias_max_px:.2f} px, {self.circle_bias_passes} re-solve"
+                         f"{'s' if self.circle_bias_passes > 1 else ''})")
         for v in self.not_detected:
             lines.append(f"not detected: {v.name}: {v.reason}")
         for v in self.outliers:
@@ -299,6 +319,21 @@ def _solve_rejecting(good: list[Detection], size: tuple[int, int], flags: int, r
     return active, rejected, sol
 
 
+def _circle_biases(dets: list[Detection], active: list[int], sol, radius_mm: float) -> list[np.ndarray]:
+    """Perspective bias (N_i, 2) px of every view's circle centres under the solution ``sol``
+    (used views: their solved pose; the others: a PnP pose with the solved intrinsics)."""
+    K, dist, rvecs, tvecs = sol[1], sol[2], sol[3], sol[4]
+    pose = {i: (rvecs[k], tvecs[k]) for k, i in enumerate(active)}
+    out = []
+    for i, d in enumerate(dets):
+        if i in pose:
+            rv, tv = pose[i]
+        else:
+            _ok, rv, tv = cv2.solvePnP(np.asarray(d.object_points, float), np.asarray(d.image_points, float), K, dist)
+        out.append(circle_centre_bias_px(K, dist, T_from_rvec_tvec(rv, tv), d.object_points, radius_mm))
+    return out
+
+
 def _std_dict(std_int: np.ndarray, model: str, fix_principal_point: bool) -> dict[str, float]:
     names = ("fx", "fy", "cx", "cy") + DISTORTION_MODELS[model][1]
     std = {n: float(std_int[_STD_NAMES.index(n)]) for n in names if _STD_NAMES.index(n) < len(std_int)}
@@ -340,6 +375,7 @@ def calibrate_intrinsics(
     camera_id: str = "camera",
     rms_limit_px: float | None = None,
     progress: Progress | None = None,
+    target=None,
 ) -> IntrinsicsResult:
     """Solve the intrinsics from detected views (see the module docstring).
 
@@ -354,6 +390,14 @@ def calibrate_intrinsics(
             board poses of the held-out views, measure their reprojection error).
         rms_limit_px: RMS (px) above which the result is implausible; default
             ``RMS_LIMIT_PX`` x max(1, image diagonal / 2000 px).
+        target: the ``calibration_targets.spec.TargetSpec`` the views show (optional). For circle
+            grids ("circles", "acircles") the detected blob centres are corrected for the
+            perspective bias of circular dots (``core.calib.circle_bias``, dot radius from
+            ``target.dot_diameter_mm``): after a solve, each view's bias is computed from its
+            pose and the intrinsics, subtracted from the detected centres and the set re-solved
+            (with the same outlier rejection and model choice), until the bias changes by less
+            than ``BIAS_TOL_PX`` (2-3 passes). The views' ``image_points`` in the result are then
+            the corrected centres. Without ``target`` (or for chessboards / ChArUco) nothing changes.
 
     The result is returned even when it is implausible: ``result.problems`` says why, and
     ``require_plausible(result)`` raises. Nothing here writes a file.
@@ -365,27 +409,56 @@ def calibrate_intrinsics(
     model = resolve_model(model, len(good))
     fix_flags = (cv2.CALIB_FIX_PRINCIPAL_POINT if fix_principal_point else 0) | \
         (cv2.CALIB_FIX_ASPECT_RATIO if fix_aspect_ratio else 0)
-    flags = DISTORTION_MODELS[model][0] | fix_flags
-    active, rejected, sol = _solve_rejecting(good, size, flags, reject_outliers, outlier_floor_px,
-                                             max_reject_fraction, min_views, progress, 0.05, 0.35)
-    model_note = ""
-    if requested == "auto":
-        if model == "standard":
-            loose = undetermined_terms(model, sol[2], _std_dict(sol[5], model, fix_principal_point))
-            if loose:
-                name, val, sd = loose[0]
-                model_note = (f"auto: {name} = {val:.3g} +- {sd:.2g} is not determined by these views, "
-                              "so it is fixed at 0")
-                model = _HIGH_ORDER["standard"][1]
-                flags = DISTORTION_MODELS[model][0] | fix_flags
-                report(progress, 0.36, f"re-solving with the {model} model")
-                active, rejected, sol = _solve_rejecting(good, size, flags, reject_outliers, outlier_floor_px,
-                                                         max_reject_fraction, min_views, progress, 0.36, 0.42)
+    base_model = model
+
+    def solve_set(dets: list[Detection], p0: float, p1: float):
+        """Solve with outlier rejection and, for ``auto``, drop k3 when undetermined."""
+        mdl = base_model
+        flg = DISTORTION_MODELS[mdl][0] | fix_flags
+        act, rej, so = _solve_rejecting(dets, size, flg, reject_outliers, outlier_floor_px,
+                                        max_reject_fraction, min_views, progress, p0, p0 + 0.8 * (p1 - p0))
+        note = ""
+        if requested == "auto":
+            if mdl == "standard":
+                loose = undetermined_terms(mdl, so[2], _std_dict(so[5], mdl, fix_principal_point))
+                if loose:
+                    name, val, sd = loose[0]
+                    note = (f"auto: {name} = {val:.3g} +- {sd:.2g} is not determined by these views, "
+                            "so it is fixed at 0")
+                    mdl = _HIGH_ORDER["standard"][1]
+                    flg = DISTORTION_MODELS[mdl][0] | fix_flags
+                    report(progress, p0 + 0.8 * (p1 - p0), f"re-solving with the {mdl} model")
+                    act, rej, so = _solve_rejecting(dets, size, flg, reject_outliers, outlier_floor_px,
+                                                    max_reject_fraction, min_views, progress,
+                                                    p0 + 0.8 * (p1 - p0), p1)
+                else:
+                    k3, sd3 = float(so[2][4]), _std_dict(so[5], mdl, fix_principal_point).get("k3", float("nan"))
+                    note = f"auto: k3 = {k3:.3g} +- {sd3:.2g} is determined"
             else:
-                k3, sd3 = float(sol[2][4]), _std_dict(sol[5], model, fix_principal_point).get("k3", float("nan"))
-                model_note = f"auto: k3 = {k3:.3g} +- {sd3:.2g} is determined"
-        else:
-            model_note = f"auto: below {RECOMMENDED_VIEWS} views"
+                note = f"auto: below {RECOMMENDED_VIEWS} views"
+        return mdl, flg, act, rej, so, note
+
+    circle = target is not None and getattr(target, "kind", "") in CIRCLE_KINDS
+    model, flags, active, rejected, sol, model_note = solve_set(good, 0.05, 0.42 if not circle else 0.2)
+    bias_max_px, bias_passes = 0.0, 0
+    if circle:
+        # Perspective bias of the blob centres (core.calib.circle_bias): estimate it from the
+        # solution, subtract it from the detected centres, re-solve, until it settles.
+        raw = good
+        radius = 0.5 * float(target.dot_diameter_mm)
+        bias = [np.zeros((d.n_points, 2)) for d in raw]
+        for k in range(MAX_BIAS_PASSES):
+            new = _circle_biases(raw, active, sol, radius)
+            change = max(float(np.abs(b1 - b0).max()) for b0, b1 in zip(bias, new))
+            if change < BIAS_TOL_PX:
+                break
+            bias = new
+            good = [replace(d, image_points=np.asarray(d.image_points, float) - b) for d, b in zip(raw, bias)]
+            bias_passes = k + 1
+            p0 = 0.2 + 0.22 * k / MAX_BIAS_PASSES
+            report(progress, p0, f"correcting the circle-centre bias (pass {k + 1})")
+            model, flags, active, rejected, sol, model_note = solve_set(good, p0, p0 + 0.22 / MAX_BIAS_PASSES)
+        bias_max_px = max(float(np.linalg.norm(b, axis=1).max()) for b in bias)
     rms, K, dist, rvecs, tvecs, std_int, per_view = sol
     camera = CameraModel(K, dist, size, camera_id)
 
@@ -447,7 +520,7 @@ def calibrate_intrinsics(
     return IntrinsicsResult(camera, model, rms, views, std, hold_rms, folds, cov.fraction_covered(), warnings, flags,
                             time.perf_counter() - t0, max((v.tilt_deg for v in views if v.used), default=0.0),
                             problems=problems, n_images=len(detections), n_detected=n_detected,
-                            model_note=model_note)
+                            model_note=model_note, circle_bias_max_px=bias_max_px, circle_bias_passes=bias_passes)
 
 
 # =========================================================================== plausibility
@@ -483,16 +556,18 @@ def _distortion_folds(camera: CameraModel) -> bool:
 
 def plausibility_problems(camera: CameraModel, rms_px: float, std: dict[str, float], views: list[ViewResult],
                           n_detected: int, n_images: int, rms_limit_px: float | None = None,
-                          fixed_pp: bool = False, n_readable: int | None = None) -> list[str]:
+                          fixed_pp: bool = False, n_readable: int | None = None,
+                          min_views: int = MIN_PLAUSIBLE_VIEWS) -> list[str]:
     """What makes a solved calibration implausible, each with its likely cause (empty: plausible).
 
     Checks: RMS above ``rms_limit_px`` (the detectors give 0.02-0.3 px), used views above that
     limit (their detections disagree with the model), fx/fy/cx/cy standard deviations that are
     not finite or large (``MAX_FOCAL_REL_STD``, ``MAX_PP_REL_STD``), a focal length outside
     ``FOCAL_RANGE_REL`` x the larger image side, fx/fy outside ``ASPECT_RANGE``, a principal
-    point outside the image, a radial distortion that folds the image over, and a target found
+    point outside the image, a radial distortion that folds the image over, a target found
     in under half of the readable images whose views fit poorly (RMS above a third of the
-    limit). When any
+    limit), and fewer than ``min_views`` used views (a small set can fit well and still be
+    wrong). When any
     fires, a last entry names the likely cause (the target given is not the one in the images
     when the points do not fit; too few / too similar views otherwise).
     """
@@ -531,6 +606,12 @@ def plausibility_problems(camera: CameraModel, rms_px: float, std: dict[str, flo
                 undetermined.append(f"{name} {val:.1f} +- {sd:.3g} px")
     if undetermined:
         out.append("the views do not determine the camera (1-sigma: " + "; ".join(undetermined) + ")")
+    if n_used < min_views:
+        out.append(f"only {n_used} view{'s' if n_used != 1 else ''} of the board {'were' if n_used != 1 else 'was'} "
+                   f"used in the solve; at least {min_views} are needed for a trustworthy calibration (15-25 "
+                   f"recommended): with so few the result can fit these views well and still be wrong elsewhere "
+                   f"in the image. Capture {min_views - n_used} or more further views, the board tilted 20-45 deg "
+                   "and moved around the image, and calibrate again")
     lo, hi = FOCAL_RANGE_REL
     side = max(w, h)
     for name, f, s in (("fx", fx, w), ("fy", fy, h)):
@@ -632,8 +713,13 @@ class VerifyResult:
         return [v.rms_px for v in self.views if v.used]
 
 
-def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress: Progress | None = None) -> VerifyResult:
+def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress: Progress | None = None,
+                      target=None) -> VerifyResult:
     """Reprojection error of ``camera`` on ``detections`` without re-solving the intrinsics.
+
+    ``target``: as in ``calibrate_intrinsics``: for circle grids the detected centres are
+    corrected for the perspective bias (from the fitted pose and ``camera``; the pose is then
+    re-fitted, until the bias changes by less than ``BIAS_TOL_PX``) before the error is measured.
 
     Raises CompatibilityError when the views' image size differs from the calibration's and
     CalibrationError, naming the views and why each failed, when no view has a detected target.
@@ -657,6 +743,17 @@ def verify_intrinsics(camera: CameraModel, detections: list[Detection], progress
         else:
             rv, _ = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))
             ok, rv, tv = cv2.solvePnP(obj, img, camera.K, camera.dist, rv, T[:3, 3].copy(), useExtrinsicGuess=True)
+        if target is not None and getattr(target, "kind", "") in CIRCLE_KINDS:
+            raw, bias = img, np.zeros_like(img)
+            for _k in range(MAX_BIAS_PASSES):
+                new = circle_centre_bias_px(camera.K, camera.dist, T_from_rvec_tvec(rv, tv), obj,
+                                            0.5 * float(target.dot_diameter_mm))
+                if float(np.abs(new - bias).max()) < BIAS_TOL_PX:
+                    break
+                bias = new
+                img = raw - bias
+                ok, rv, tv = cv2.solvePnP(obj, img, camera.K, camera.dist, rv, tv, useExtrinsicGuess=True)
+            d = replace(d, image_points=img)
         res = _residuals(d, camera.K, camera.dist, rv, tv)
         Tv = T_from_rvec_tvec(rv, tv)
         r = float(np.sqrt((res ** 2).sum(axis=1).mean()))

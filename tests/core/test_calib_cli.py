@@ -174,3 +174,30 @@ def test_unreadable_file_listed_once_and_verify_skips_it(sim_folder, tmp_path, c
     ver = json.loads(capsys.readouterr().out)
     assert ver["views_failed"] == 1 and "view_99.png" in ver["failed"] and ver["rms_px"] < 0.1
     # (a wrong board size in --verify: test_calib_intrinsics.py::test_verify_skips_unreadable_and_names_failed_views)
+
+
+def test_too_few_views_are_refused_and_keep_the_file(sim_folder, tmp_path, capsys):
+    """QA issue 3 (defect 6): a 3-view calibration replaced a good file with exit 0 and only a
+    warning (its cx was 2.2 px and k2 70 % off). Now it is implausible: exit 2, the file is
+    untouched, the message says how many views were used and how many are needed; --force
+    still saves it with the problem recorded."""
+    folder, cam = sim_folder
+    few = tmp_path / "few"
+    few.mkdir()
+    for p in sorted(folder.iterdir())[:3]:
+        (few / p.name).write_bytes(p.read_bytes())
+    out = tmp_path / "prev.json"
+    out.write_text('{"previous": "calibration"}\n')
+    before = out.read_bytes()
+    args = ["calibrate", "camera", "--images", str(few), "--pattern", "chessboard", "--cols", "9", "--rows", "6",
+            "--square-mm", "20", "--out", str(out)]
+    rc = main(args)
+    cap = capsys.readouterr()
+    assert rc == 2 and out.read_bytes() == before
+    from core.calib.intrinsics import MIN_PLAUSIBLE_VIEWS
+
+    assert "only 3 views of the board were used" in cap.err and f"at least {MIN_PLAUSIBLE_VIEWS} are needed" in cap.err
+    assert "is unchanged" in cap.err and "--force" in cap.err and "wrote" not in cap.out
+    assert main(args + ["--force"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["forced"] is True and any("only 3 views" in p for p in doc["problems"])

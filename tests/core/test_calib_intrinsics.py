@@ -278,3 +278,22 @@ def test_verify_skips_unreadable_and_names_failed_views(rng):
              for k in range(3)]
     with pytest.raises(CalibrationError, match=r"v0\.png: no 10 x 7 chessboard.*--cols 9 --rows 6"):
         verify_intrinsics(cam, wrong + [unreadable])
+
+
+def test_too_few_used_views_are_a_plausibility_problem(rng):
+    """QA issue 3 (defect 6): fewer than MIN_PLAUSIBLE_VIEWS used views make the result
+    implausible (the CLI and the file writer refuse it unless forced); one more view passes."""
+    from core.calib.intrinsics import MIN_PLAUSIBLE_VIEWS
+
+    cam = wide_cam()
+    spec = TargetSpec("chessboard", 9, 6, square_mm=20.0)
+    views = _synthetic(cam, spec, MIN_PLAUSIBLE_VIEWS, rng)
+    few = calibrate_intrinsics(views[:MIN_PLAUSIBLE_VIEWS - 1])
+    assert not few.plausible
+    text = " ".join(few.problems)
+    assert f"only {MIN_PLAUSIBLE_VIEWS - 1} views of the board were used" in text
+    assert f"at least {MIN_PLAUSIBLE_VIEWS} are needed" in text and "Capture 1 or more further views" in text
+    with pytest.raises(ImplausibleCalibrationError, match=f"only {MIN_PLAUSIBLE_VIEWS - 1} views"):
+        require_plausible(few)
+    enough = calibrate_intrinsics(views)
+    assert enough.plausible and not any("views of the board were used" in p for p in enough.problems)

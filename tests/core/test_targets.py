@@ -237,3 +237,75 @@ def test_bar_label_and_text_lie_inside_the_page(tmp_path, name):
         assert bw == pytest.approx(pw * mm, abs=0.01) and bh == pytest.approx(ph * mm, abs=0.01)
         m = PAGE_MARGIN_MM * mm - 0.01
         assert px0 >= m and py0 >= m and px1 <= bw - m and py1 <= bh - m, (page, (px0, py0, px1, py1), (bw, bh))
+
+
+# ----------------------------------------------------------------- page size and paper (QA issue 3, defect 7)
+@pytest.mark.parametrize("page, iso, us", [
+    ((312.5, 253.5), "A3 landscape", "Tabloid landscape"),     # 9x6 board, 25 mm squares
+    ((242.5, 198.5), "A4 landscape", "Letter landscape"),
+    ((190.0, 250.0), "A4 portrait", "Letter portrait"),
+    ((210.0, 297.0), "A4 portrait", "Legal portrait"),         # exactly A4: not Letter (279.4 mm tall)
+    ((837.5, 603.5), "A0 landscape", None),                    # larger than ANSI D (863.6 x 558.8)
+    ((1200.0, 900.0), None, None),
+])
+def test_smallest_paper(page, iso, us):
+    from calibration_targets.render import page_advice
+
+    a = page_advice(page)
+    assert (str(a.iso) if a.iso else None) == iso and (str(a.us) if a.us else None) == us
+    assert a.fits_a4 == (iso is not None and iso.startswith("A4 "))
+    assert (a.warning() is None) == a.fits_a4
+    if not a.fits_a4:
+        assert "larger than A4" in a.warning() and f"{page[0]:.1f} x {page[1]:.1f} mm" in a.warning()
+
+
+def _svg_texts(svg: str) -> str:
+    return " ".join(re.findall(r"<text [^>]*>(.*?)</text>", svg))
+
+
+def test_cli_states_page_size_and_warns_above_a4(tmp_path, capsys):
+    """A 9x6 board of 25 mm squares: 10 x 7 squares + one square of margin each side + 6.25 mm
+    border = 312.5 mm wide, larger than A4: the summary and the print say so."""
+    from app.cli import main
+
+    out = tmp_path / "cb.svg"
+    assert main(["target", "chessboard", "--cols", "9", "--rows", "6", "--square-mm", "25", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    svg = out.read_text()
+    pw, ph = map(float, re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
+    assert pw == pytest.approx(12 * 25 + 2 * 6.25)
+    size = f"{pw:.1f} x {ph:.1f} mm"
+    assert f"page {size} (landscape)" in text
+    assert "A3 landscape" in text and "Tabloid landscape" in text
+    assert "WARNING" in text and "larger than A4" in text
+    assert "100 %" in text and "fit to page" in text
+    printed = " ".join(_svg_texts(svg).split())
+    assert f"page {size} (fits A3 landscape or Tabloid landscape)" in printed
+    assert "print at 100 % (no 'fit to page')" in printed
+
+    # an A4-sized board: the page and its paper, no warning; --json carries the same facts
+    out2 = tmp_path / "small.pdf"
+    assert main(["target", "chessboard_9x6_20mm", "--out", str(out2)]) == 0
+    text = capsys.readouterr().out
+    assert "A4 landscape" in text and "WARNING" not in text
+    assert main(["target", "chessboard", "--cols", "9", "--rows", "6", "--square-mm", "25", "--out", str(out),
+                 "--json"]) == 0
+    import json
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["page_mm"] == [pytest.approx(pw), pytest.approx(ph)] and not doc["fits_a4"]
+    assert doc["smallest_paper"]["iso"]["name"] == "A3" and "larger than A4" in doc["warning"]
+
+
+@pytest.mark.parametrize("name", sorted(standard_targets()))
+def test_printed_page_size_matches_the_page(tmp_path, name):
+    """The page size printed on every standard target is the size of the page it is on."""
+    spec = standard_targets()[name]
+    for page in ("auto", "A3"):
+        try:
+            svg = render_target(spec, tmp_path / f"p_{page}.svg", page=page).read_text()
+        except InputError as exc:
+            assert page == "A3" and "larger page (--page A2)" in str(exc)   # too big for A3: refused, not cut
+            continue
+        pw, ph = map(float, re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
+        printed = " ".join(_svg_texts(svg).split())
+        assert f"page {pw:.1f} x {ph:.1f} mm (fits " in printed, (page, printed)

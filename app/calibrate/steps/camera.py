@@ -13,13 +13,14 @@ without re-solving.
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont, QFontMetrics
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QFrame, QGroupBox, QHBoxLayout, QLabel,
                                QLayout, QLineEdit, QListWidget, QListWidgetItem, QProgressBar, QPushButton, QScrollArea,
                                QSplitter, QTabWidget, QVBoxLayout, QWidget)
 
@@ -65,10 +66,10 @@ def load_folder(folder: str, spec: Any, progress=None) -> list[tuple[str, np.nda
     return out
 
 
-def solve(detections: list, model: str, camera_id: str, progress=None):
+def solve(detections: list, model: str, camera_id: str, progress=None, target=None):
     from core.calib.intrinsics import calibrate_intrinsics
 
-    return calibrate_intrinsics(detections, model=model, camera_id=camera_id, progress=progress)
+    return calibrate_intrinsics(detections, model=model, camera_id=camera_id, progress=progress, target=target)
 
 
 def verify(camera: Any, detections: list, progress=None):
@@ -78,6 +79,32 @@ def verify(camera: Any, detections: list, progress=None):
 
 
 # ============================================================== the page
+class _ContentScrollArea(QScrollArea):
+    """A scroll area that asks for its content's full height (QScrollArea caps its size hint),
+    so it is only as tall as the controls and scrolls only when the page is shorter."""
+
+    def setWidget(self, widget: QWidget) -> None:  # noqa: N802 - Qt API
+        super().setWidget(widget)
+        widget.installEventFilter(self)
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt API
+        from PySide6.QtCore import QEvent
+
+        if obj is self.widget() and event.type() == QEvent.Type.LayoutRequest:
+            self.updateGeometry()   # the content's height changed: ask the page's layout again
+        return super().eventFilter(obj, event)
+
+    def sizeHint(self):  # noqa: N802 - Qt API
+        hint = super().sizeHint()
+        w = self.widget()
+        if w is not None:
+            h = max(w.sizeHint().height(), w.minimumSizeHint().height(), w.minimumHeight())
+            if w.hasHeightForWidth():   # word-wrapped hints: the height at the width they get
+                h = max(h, w.heightForWidth(self.viewport().width()))
+            hint.setHeight(h + 2 * self.frameWidth())
+        return hint
+
+
 class CameraStepPage(QWidget):
     """See the module docstring."""
 
@@ -118,7 +145,8 @@ class CameraStepPage(QWidget):
         split = QSplitter(Qt.Orientation.Horizontal)
         root.addWidget(split)
 
-        # ---- left: controls
+        # ---- left: controls. Target and Views scroll; the Solve group (Solve, Cancel, outliers,
+        # progress, Save, Verify) is pinned below them, so the main actions are always on screen.
         panel = QWidget()
         left = QVBoxLayout(panel)
         left.setSizeConstraint(QLayout.SizeConstraint.SetMinimumSize)  # scroll rather than overlap
@@ -158,7 +186,7 @@ class CameraStepPage(QWidget):
         v.addWidget(self.hint)
         self.hint2 = QLabel()
         self.hint2.setWordWrap(True)
-        self.hint2.setMinimumHeight(int(4.3 * QFontMetrics(self.font()).lineSpacing()))
+        self.hint2.setMinimumHeight(int(3.3 * QFontMetrics(self.font()).lineSpacing()))
         self.hint2.setAlignment(Qt.AlignmentFlag.AlignTop)
         v.addWidget(self.hint2)
         self.coverage_map = CoverageMapWidget()
@@ -177,14 +205,26 @@ class CameraStepPage(QWidget):
             row.addWidget(w)
         v.addLayout(row)
         self.view_list = QListWidget()
-        self.view_list.setMinimumHeight(80)
+        self.view_list.setMinimumHeight(64)
         self.view_list.setMaximumHeight(130)
         self.view_list.currentRowChanged.connect(self._on_list_row)
         v.addWidget(self.view_list)
         left.addWidget(grp)
+        left.addStretch(1)
+        scroll = _ContentScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        scroll.setFrameShape(QFrame.Shape.NoFrame)
+        scroll.setWidget(panel)
+        self.controls_scroll = scroll
+        column = QWidget()
+        col = QVBoxLayout(column)
+        col.setContentsMargins(0, 0, 0, 0)
+        col.addWidget(scroll)       # as tall as its content, shrinking (and scrolling) when the page is short
 
         grp = QGroupBox("Solve")
-        form = QFormLayout(grp)
+        self.solve_group = grp
+        sv = QVBoxLayout(grp)        # four compact rows: model | Solve, outliers | progress, Cancel | Save, Verify
         from core.calib.intrinsics import DISTORTION_MODELS, MODEL_CHOICES
 
         self.model_box = QComboBox()
@@ -192,27 +232,36 @@ class CameraStepPage(QWidget):
             self.model_box.addItem(m, m)
             tip = "k1, k2 below 10 views, else the standard model" if m == "auto" else DISTORTION_MODELS[m][2]
             self.model_box.setItemData(self.model_box.count() - 1, tip, Qt.ItemDataRole.ToolTipRole)
-        form.addRow("Distortion", self.model_box)
+        self.model_box.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.model_box.setMinimumContentsLength(8)
         self.camera_id = QLineEdit("camera")
-        form.addRow("Camera id", self.camera_id)
+        self.camera_id.setMinimumWidth(self.camera_id.fontMetrics().horizontalAdvance("camera_01") + 16)
+        row = QHBoxLayout()
+        row.addWidget(QLabel("Distortion"))
+        row.addWidget(self.model_box, 1)
+        row.addWidget(QLabel("Camera id"))
+        row.addWidget(self.camera_id, 1)
+        sv.addLayout(row)
         row = QHBoxLayout()
         self.solve_btn = QPushButton("Solve")
         self.solve_btn.clicked.connect(self.solve)
         self.cancel_btn = QPushButton("Cancel")
         self.cancel_btn.setEnabled(False)
         self.cancel_btn.clicked.connect(self.cancel)
-        row.addWidget(self.solve_btn)
-        row.addWidget(self.cancel_btn)
-        form.addRow(row)
         self.outlier_btn = QPushButton("Remove outliers and re-solve")
         self.outlier_btn.setEnabled(False)
         self.outlier_btn.clicked.connect(self.remove_outliers)
-        form.addRow(self.outlier_btn)
+        row.addWidget(self.solve_btn, 1)
+        row.addWidget(self.outlier_btn, 2)
+        sv.addLayout(row)
         self.progress = QProgressBar()
         self.progress.setRange(0, 1000)
         self.progress.setTextVisible(True)
         self.progress.setFormat("")
-        form.addRow(self.progress)
+        row = QHBoxLayout()
+        row.addWidget(self.progress, 1)
+        row.addWidget(self.cancel_btn)
+        sv.addLayout(row)
         row = QHBoxLayout()
         self.save_btn = QPushButton("Save")
         self.save_btn.setEnabled(False)
@@ -222,27 +271,31 @@ class CameraStepPage(QWidget):
         self.verify_btn.clicked.connect(self._ask_verify)
         row.addWidget(self.save_btn)
         row.addWidget(self.verify_btn)
-        form.addRow(row)
-        left.addWidget(grp)
-
+        sv.addLayout(row)
+        col.addWidget(grp)
+        col.addStretch(1)
+        column.setMinimumWidth(380)
+        split.addWidget(column)
+        self.target_label.setMinimumWidth(10)
+        # the result text (RMS, held-out error, the standard-deviation table, warnings) is on the
+        # Result tab beside the chart, where it has the width to be read in full
         self.result_label = QLabel("No solution yet.")
         self.result_label.setObjectName("cameraResult")
         self.result_label.setWordWrap(True)
         self.result_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
-        self.result_label.setAlignment(Qt.AlignmentFlag.AlignTop)
-        left.addWidget(self.result_label)
+        self.result_label.setAlignment(Qt.AlignmentFlag.AlignTop | Qt.AlignmentFlag.AlignLeft)
+        self.result_label.setContentsMargins(4, 2, 4, 2)
+        self.result_scroll = QScrollArea()
+        self.result_scroll.setWidgetResizable(True)
+        self.result_scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.result_scroll.setFrameShape(QFrame.Shape.NoFrame)
+        self.result_scroll.setWidget(self.result_label)
+        self.result_scroll.setMinimumHeight(3 * self.result_label.fontMetrics().lineSpacing())
+        # page messages under the tabs, full width (long file names wrap less there)
         self.status = QLabel()
         self.status.setObjectName("cameraStatus")
         self.status.setWordWrap(True)
-        left.addWidget(self.status)
-        left.addStretch(1)
-        scroll = QScrollArea()
-        scroll.setWidgetResizable(True)
-        scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-        scroll.setWidget(panel)
-        scroll.setMinimumWidth(380)
-        split.addWidget(scroll)
-        self.target_label.setMinimumWidth(10)
+        self.status.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
 
         # ---- right: live view | result
         self.tabs = QTabWidget()
@@ -269,6 +322,8 @@ class CameraStepPage(QWidget):
         res = QWidget()
         rl = QVBoxLayout(res)
         rsplit = QSplitter(Qt.Orientation.Vertical)
+        self.result_split = rsplit
+        rsplit.addWidget(self.result_scroll)
         self.chart = ViewErrorChart()
         self.chart.bar_clicked.connect(self.show_view)
         rsplit.addWidget(self.chart)
@@ -285,10 +340,16 @@ class CameraStepPage(QWidget):
         self.result_view = ImageView(placeholder="Solve, then click a bar")
         hl.addWidget(self.result_view, 1)
         rsplit.addWidget(holder)
-        rsplit.setSizes([200, 500])
+        rsplit.setSizes([60, 200, 500])
+        rsplit.setChildrenCollapsible(False)
         rl.addWidget(rsplit)
         self.tabs.addTab(res, "Result")
-        split.addWidget(self.tabs)
+        right = QWidget()
+        rcol = QVBoxLayout(right)
+        rcol.setContentsMargins(0, 0, 0, 0)
+        rcol.addWidget(self.tabs, 1)
+        rcol.addWidget(self.status)
+        split.addWidget(right)
         split.setStretchFactor(0, 0)
         split.setStretchFactor(1, 1)
         split.setSizes([400, 900])
@@ -336,25 +397,36 @@ class CameraStepPage(QWidget):
         self.status.setText(f"Showing the simulated hand-held {self.spec.kind} (sim:{scene}).")
 
     def _print_target(self) -> None:
-        from calibration_targets.render import render_target
+        from calibration_targets.render import page_advice, page_size_mm, render_target
 
         path, _ = QFileDialog.getSaveFileName(self, "Save the printable target", f"{self.spec.name or 'target'}.pdf",
                                               "PDF (*.pdf);;SVG (*.svg)")
         if path:
             try:
                 render_target(self.spec, path)
-                self.status.setText(f"Wrote {path}: print at 100 % (no 'fit to page') and check the 100 mm bar.")
+                advice = page_advice(page_size_mm(self.spec))
+                warn = f" Warning: {advice.warning()}" if advice.warning() else ""
+                self.status.setText(f"Wrote {path}: {advice.summary()} Print at 100 % (no 'fit to page') and check "
+                                    f"the 100 mm bar.{warn}")
             except Exception as exc:  # noqa: BLE001
                 self.status.setText(str(exc))
 
     # ---------------------------------------------------------------- live
     def _ensure_coverage(self, size: tuple[int, int]) -> bool:
         from core.calib.coverage import AutoCapture, CoverageMap
+        from core.errors import WeldscopeError
 
         if self.coverage is None or self.coverage.image_size != size:
             if self.views:
                 return False  # views of another size are held: do not mix
-            cam = self.context.load_camera() if hasattr(self.context, "load_camera") else None
+            try:
+                cam = self.context.load_camera() if hasattr(self.context, "load_camera") else None
+            except WeldscopeError as exc:   # a damaged current calibration: say so, map coverage without it
+                cam = None
+                self._coverage_note = f"The current camera calibration is not used for the tilt map: {exc}"
+                self.status.setText(self._coverage_note)
+            else:
+                self._coverage_note = ""
             K = cam.K if cam is not None and cam.size == size else None
             dist = cam.dist if K is not None else None
             self.coverage = CoverageMap(size, K=K, dist=dist)
@@ -455,7 +527,8 @@ class CameraStepPage(QWidget):
         self.view_list.addItem(item)
         self._invalidate()
         self._refresh_coverage()
-        self.status.setText(f"Captured {name} ({det.n_points} points).")
+        self.status.setText(f"Captured {name} ({det.n_points} points)." +
+                            (f" {self._coverage_note}" if getattr(self, "_coverage_note", "") else ""))
         return True
 
     def clear_views(self) -> None:
@@ -465,14 +538,28 @@ class CameraStepPage(QWidget):
         self.coverage = None
         self.autocap = None
         self._invalidate()
+        self._clear_result_display("No solution yet.")
         self.coverage_map.set_coverage(np.zeros((10, 12), int), (1280, 1024), {}, [])
         self.hint.setText("Hold the board in front of the camera so that the whole board is visible.")
         self.hint2.setText("")
 
     def _invalidate(self) -> None:
+        """The views changed: the solve / verification no longer describes them (and is not shown)."""
+        shown = self.result is not None or self.verify_result is not None
         self.result = None
+        self.verify_result = None
         self.save_btn.setEnabled(False)
         self.outlier_btn.setEnabled(False)
+        if shown:
+            self._clear_result_display("The views changed since the last solve: Solve (or Verify) again.")
+
+    def _clear_result_display(self, text: str) -> None:
+        """Empty the Result tab (text, chart, view): nothing there may describe other views."""
+        self._shown_view = None
+        self.result_label.setText(text)
+        self.chart.set_errors([], [], [])
+        self.result_view.clear()
+        self.view_caption.setText("Click a bar to see that view with its residual vectors.")
 
     def _refresh_coverage(self) -> None:
         if self.coverage is None:
@@ -553,7 +640,7 @@ class CameraStepPage(QWidget):
             self.status.setText("No views yet: capture views of the board or load a folder.")
             return
         dets = [v["det"] for v in self.views]
-        self._run(solve, dets, self.model_box.currentData(), self.camera_id.text().strip() or "camera",
+        self._run(functools.partial(solve, target=self.spec), dets, self.model_box.currentData(), self.camera_id.text().strip() or "camera",
                   on_done=self._on_solved, what=f"solving {len(dets)} views")
 
     def _outlier_names(self) -> list[str]:
@@ -570,16 +657,13 @@ class CameraStepPage(QWidget):
     def _on_solved(self, res: Any) -> None:
         self.result = res
         self.verify_result = None
-        K, sd = res.camera.K, res.std_intrinsics
-        rows = "".join(f"<tr><td>{n}</td><td align='right'>{val:.5g}</td><td align='right'>&plusmn; {sd[n]:.2g}</td></tr>"
-                       for n, val in self._params(res) if n in sd)
         hold = f"{res.holdout_rms_px:.3f} px ({res.holdout_folds}-fold)" if res.holdout_rms_px is not None else "n/a (fewer than 6 views)"
         warn = "".join(f"<li>{w}</li>" for w in res.warnings)
         rej = "".join(f"<li>{v.name}: {v.reason}</li>" for v in res.rejected)
         self.result_label.setText(
             f"<b>RMS {res.rms_px:.3f} px</b> on {len(res.used)} views &nbsp; held-out: {hold}<br>"
             f"model {res.model}; coverage {res.coverage_fraction:.0%}; largest tilt {res.max_tilt_deg:.0f} deg"
-            f"<table>{rows}</table>"
+            + self._std_table(res)
             + (f"Rejected:<ul>{rej}</ul>" if rej else "") + (f"<ul>{warn}</ul>" if warn else ""))
         self._show_chart([(v.name, v.rms_px, v.used) for v in self._ordered_views(res)],
                          np.mean(res.per_view_rms_px))
@@ -588,9 +672,47 @@ class CameraStepPage(QWidget):
             if item is not None:
                 item.setText(f"{i + 1:2d}  {v.name}  {v.rms_px:.3f} px" + ("" if v.used else "  (rejected)"))
         self.tabs.setCurrentIndex(1)
+        self._fit_result_text()
         if self.views:
             self.show_view(int(np.argmax([v.rms_px if np.isfinite(v.rms_px) else 0 for v in self._ordered_views(res)])))
         self.status.setText(f"Solved: RMS {res.rms_px:.3f} px. Save to make it the current camera calibration.")
+
+    def _std_table(self, res: Any) -> str:
+        """The solved parameters and their 1-sigma standard deviations, as a table with one
+        column per parameter: camera matrix (fx, fy, cx, cy in px) first, then distortion."""
+        sd = res.std_intrinsics
+        params = [(n, val) for n, val in self._params(res) if n in sd]
+        groups = [[p for p in params if p[0] in ("fx", "fy", "cx", "cy")],
+                  [p for p in params if p[0] not in ("fx", "fy", "cx", "cy")]]
+        td = "<td align='right' style='padding: 1px 8px 1px 8px'>"
+        rows = []
+        for title, g in zip(("camera matrix (px)", "distortion"), groups):
+            if not g:
+                continue
+            rows.append(f"<tr><td><i>{title}</i></td>" + "".join(f"{td}<b>{n}</b></td>" for n, _ in g) + "</tr>")
+            rows.append("<tr><td>value</td>" + "".join(f"{td}{val:.5g}</td>" for _, val in g) + "</tr>")
+            rows.append("<tr><td>&plusmn; 1 sigma</td>" + "".join(f"{td}&plusmn; {sd[n]:.2g}</td>" for n, _ in g) + "</tr>")
+        return "<table cellspacing='0' style='margin-top: 4px'>" + "".join(rows) + "</table>"
+
+    def _fit_result_text(self) -> None:
+        """Give the result text on the Result tab the height it needs (at most half the tab),
+        now and once the layout has settled."""
+        from PySide6.QtCore import QTimer
+
+        def fit() -> None:
+            sizes = self.result_split.sizes()
+            total = sum(sizes)
+            if total <= 0:
+                return
+            w = self.result_scroll.viewport().width()
+            need = self.result_label.heightForWidth(w) + 2 * self.result_scroll.frameWidth() + 2
+            top = int(min(max(need, self.result_scroll.minimumHeight()), 0.5 * total))
+            rest = total - top
+            chart = int(rest * sizes[1] / max(sizes[1] + sizes[2], 1))
+            self.result_split.setSizes([top, chart, rest - chart])
+
+        fit()
+        QTimer.singleShot(0, self, fit)   # bound to the page: dropped if the page is gone
 
     @staticmethod
     def _params(res: Any) -> list[tuple[str, float]]:
@@ -742,9 +864,24 @@ class CameraStepPage(QWidget):
         self._show_chart([(v["name"], by[v["name"]].rms_px, by[v["name"]].used) for v in self.views if v["name"] in by],
                          res.rms_px)
         self.tabs.setCurrentIndex(1)
+        self._fit_result_text()
+        # the image shows a verified view with its residuals (never a view of an earlier solve)
+        shown = [i for i, v in enumerate(self.views) if v["name"] in by]
+        first = next((i for i in shown if by[self.views[i]["name"]].used), shown[0] if shown else None)
+        if first is not None:
+            self.show_view(first)
+        else:
+            self._shown_view = None
+            self.result_view.clear()
+            self.view_caption.setText("No view could be verified.")
         self.status.setText(f"Verified {path}: {res.rms_px:.3f} px.")
 
     # ---------------------------------------------------------------- lifecycle
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().resizeEvent(event)
+        if hasattr(self, "result_split"):
+            self._fit_result_text()   # the result text keeps the height it needs
+
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         for t in (self._task, self._live_task, self._cap_task):
             if t is not None and t.running:
