@@ -176,13 +176,15 @@ class PassModel:
         """Points for the view: graded (xyz + S_best), pending (xyz) and repaired (xyz)."""
         from core.laser.repair import REPAIRED
 
-        if not self.z_rows:
+        # ``process`` may be appending in a worker thread: use the rows all three lists have.
+        n = min(len(self.z_rows), len(self.status_rows), len(self.coarseness))
+        if not n:
             e = np.zeros((0, 3))
             return {"graded": e, "graded_s": np.zeros(0), "pending": e, "repaired": e}
-        Z = np.array(self.z_rows[::stride])[:, ::stride]
-        S = np.array(self.status_rows[::stride])[:, ::stride]
-        C = np.array(self.coarseness[::stride])[:, ::stride]
-        ys = (np.arange(0, self.n_rows, stride) * self.dy)[:, None] * np.ones((1, Z.shape[1]))
+        Z = np.array(self.z_rows[:n:stride])[:, ::stride]
+        S = np.array(self.status_rows[:n:stride])[:, ::stride]
+        C = np.array(self.coarseness[:n:stride])[:, ::stride]
+        ys = (np.arange(0, n, stride) * self.dy)[:, None] * np.ones((1, Z.shape[1]))
         xs = np.ones((Z.shape[0], 1)) * self.x_mm[::stride][None, :]
         ok = np.isfinite(Z)
         rep = ok & (S == REPAIRED)
