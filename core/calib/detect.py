@@ -389,13 +389,21 @@ def canonical_chessboard_order(grey: np.ndarray, pts: np.ndarray, spec: TargetSp
         g = g[:, ::-1]  # mirrored order: the same corners read from the other side
     sx, sy = spec.squares
     if (sx + sy) % 2 == 1:
-        # The outer squares diagonal to corner 0 and to the last corner differ in colour.
+        # With an odd number of squares in total, a half turn swaps the colours of the squares
+        # between the corners: the square between corners (r, c) and (r + 1, c + 1) is black when
+        # r + c is even (the printed layout: the outer square diagonal to corner 0 is black). Its
+        # centre is inside the image whenever the corners are, so this works up to the image
+        # edge (QA: the earlier test of the outer square beyond corner 0 was skipped there, and
+        # the half turn went unnoticed).
         spacing = _grid_spacing_px(g.reshape(-1, 2), cols, rows)
         r = max(1, int(spacing * 0.15))
-        p_first = g[0, 0] + 0.5 * (g[0, 0] - g[1, 1])
-        p_last = g[-1, -1] + 0.5 * (g[-1, -1] - g[-2, -2])
-        m_first, m_last = _patch_mean(grey, p_first, r), _patch_mean(grey, p_last, r)
-        if np.isfinite(m_first) and np.isfinite(m_last) and m_first > m_last:
+        centres = 0.25 * (g[:-1, :-1] + g[1:, 1:] + g[:-1, 1:] + g[1:, :-1])
+        means = np.array([[_patch_mean(grey, p, r) for p in row] for row in centres])
+        black = (np.add.outer(np.arange(rows - 1), np.arange(cols - 1)) % 2) == 0
+        ok = np.isfinite(means)
+        if not (ok & black).any() or not (ok & ~black).any():
+            return _origin_near_top_left(g), True
+        if means[ok & black].mean() > means[ok & ~black].mean():
             g = g[::-1, ::-1]  # origin belongs next to the black corner square
         return g.reshape(-1, 2).copy(), False
     return _origin_near_top_left(g), True

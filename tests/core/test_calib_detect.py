@@ -156,3 +156,27 @@ def test_real_photos_detect(real_data):
         assert d.n_points >= 40 and d.note, (f.name, d.n_points)
         assert set(np.nonzero(near <= 5)[0]) <= set(dropped), (f.name, near[d.point_ids].min())
         assert (near[dropped] > 20).sum() <= 3, (f.name, near[dropped])
+
+
+def test_origin_is_right_when_its_outer_square_is_outside_the_image(cam):
+    """QA issue 3 re-check: with the square beyond corner 0 outside the image (every corner in
+    view), the half turn went unnoticed and the points came back reversed; the squares at the
+    other two ends decide then."""
+    spec = find_target("chessboard_12x9_5mm")
+    checked = 0
+    for roll, xs in ((180.0, np.linspace(800, 835, 8)), (0.0, np.linspace(455, 490, 8))):
+        for cx in xs:
+            T = pose_from_params(cam, spec, 300, (cx, 512), np.deg2rad(25), 0.3, np.deg2rad(roll))
+            img, truth = render_board(cam, T, spec, rng=np.random.default_rng(1), read_noise_dn=1.0, blur_sigma_px=0.7)
+            t = truth["corners_px"]
+            if not (t.min() > 12 and t[:, 0].max() < 1267 and t[:, 1].max() < 1011):
+                continue
+            g = t.reshape(spec.rows, spec.cols, 2)
+            beyond = g[0, 0] + 0.5 * (g[0, 0] - g[1, 1])
+            if 0 <= beyond[0] < 1279 and 0 <= beyond[1] < 1023:
+                continue                      # the first pair can decide: not the case under test
+            det = detect_target(img, spec)
+            assert det.found and not det.orientation_ambiguous
+            assert np.linalg.norm(det.image_points - t[det.point_ids], axis=1).max() < 0.1, (roll, cx)
+            checked += 1
+    assert checked >= 1
