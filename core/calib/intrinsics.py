@@ -293,6 +293,53 @@ def _outlier_threshold(rms: np.ndarray, floor_px: float) -> float:
     return max(2.5 * med, med + 4.0 * mad, floor_px)
 
 
+#: Single-point rejection: a corner is dropped when its residual exceeds POINT_OUTLIER_SIGMA x the
+#: set's noise (sigma from the median residual, Rayleigh) and POINT_OUTLIER_FLOOR_PX; a view keeps
+#: at least 75 % of its points (a view worse than that is left to the view-level rejection).
+POINT_OUTLIER_SIGMA, POINT_OUTLIER_FLOOR_PX, POINT_KEEP_FRACTION = 6.0, 0.1, 0.75
+#: ... and it must exceed this many times the median residual of its own view.
+POINT_OUTLIER_IN_VIEW = 3.0
+
+
+def drop_outlier_points(dets: list[Detection], size: tuple[int, int], flags: int,
+                        rounds: int = 4) -> tuple[list[Detection], str]:
+    """Drop single corners that do not fit a first solve (a laser line or a glint the detector's
+    screen missed pulls a corner 0.4-2 px while the rest fit to ~0.01 px), re-solving between
+    rounds. Returns the detections (copies with fewer points where some were dropped, their
+    ``note`` extended) and a technician-readable warning ("" when nothing was dropped)."""
+    dropped: dict[str, int] = {}
+    thr = float("nan")
+    for _ in range(rounds):
+        _rms, K, dist, rvecs, tvecs, *_rest = _solve(dets, size, flags)
+        res = [np.linalg.norm(_residuals(d, K, dist, rvecs[k], tvecs[k]), axis=1) for k, d in enumerate(dets)]
+        sigma = float(np.median(np.concatenate(res))) / 1.1774      # median of a 2-D Gaussian's norm
+        thr = max(POINT_OUTLIER_SIGMA * sigma, POINT_OUTLIER_FLOOR_PX)
+        changed = False
+        out = []
+        for d, r in zip(dets, res):
+            # The view's own pose absorbs part of its bad points and lifts its good ones, so a
+            # point must also stand out within its view; the next round (re-solved without the
+            # worst) finds the rest.
+            bad = (r > thr) & (r > POINT_OUTLIER_IN_VIEW * float(np.median(r)))
+            if bad.any() and (~bad).sum() >= max(4, POINT_KEEP_FRACTION * len(r)):
+                n = int(bad.sum())
+                dropped[d.name] = dropped.get(d.name, 0) + n
+                msg = f"{n} corner(s) off the fitted model by more than {thr:.2f} px dropped"
+                d = replace(d, image_points=d.image_points[~bad], object_points=d.object_points[~bad],
+                            point_ids=d.point_ids[~bad], note=(d.note + "; " if d.note else "") + msg)
+                changed = True
+            out.append(d)
+        dets = out
+        if not changed:
+            break
+    if not dropped:
+        return dets, ""
+    names = ", ".join(f"{k or '?'} ({v})" for k, v in sorted(dropped.items()))
+    return dets, (f"{sum(dropped.values())} single corners did not fit the model (residual above {thr:.2f} px) and "
+                  f"were dropped: {names}. A laser line, a reflection or a damaged print near them is the usual "
+                  "cause; switch the laser off for camera calibration.")
+
+
 def _solve_rejecting(good: list[Detection], size: tuple[int, int], flags: int, reject_outliers: bool,
                      outlier_floor_px: float, max_reject_fraction: float, min_views: int,
                      progress: Progress | None, p0: float, p1: float):
@@ -409,6 +456,11 @@ def calibrate_intrinsics(
     model = resolve_model(model, len(good))
     fix_flags = (cv2.CALIB_FIX_PRINCIPAL_POINT if fix_principal_point else 0) | \
         (cv2.CALIB_FIX_ASPECT_RATIO if fix_aspect_ratio else 0)
+    point_note = ""
+    if reject_outliers and not (target is not None and target.kind in CIRCLE_KINDS):
+        # (circle centres carry a systematic perspective bias until it is corrected below)
+        report(progress, 0.02, "checking single corners")
+        good, point_note = drop_outlier_points(good, size, DISTORTION_MODELS[model][0] | fix_flags)
     base_model = model
 
     def solve_set(dets: list[Detection], p0: float, p1: float):
@@ -515,7 +567,7 @@ def calibrate_intrinsics(
     for d in used_dets:
         cov.add_view(d.image_points, d.object_points)
     warnings = problems + _advice(len(used_dets), model, cov, views, std, K, dist, rms, hold_rms,
-                                  requested == "auto")
+                                  requested == "auto") + ([point_note] if point_note else [])
     report(progress, 1.0, "done")
     return IntrinsicsResult(camera, model, rms, views, std, hold_rms, folds, cov.fraction_covered(), warnings, flags,
                             time.perf_counter() - t0, max((v.tilt_deg for v in views if v.used), default=0.0),

@@ -87,6 +87,31 @@ def test_outlier_view_is_rejected_and_named(rng):
     assert keep.rms_px > 3 * res.rms_px and not keep.rejected
 
 
+def test_single_pulled_corners_are_dropped_and_named(rng):
+    """QA issue 3 re-check: corners pulled 0.4-1.7 px by a laser line the detector's screen missed
+    (a column of them in a few views) are dropped by the solve, named in a warning, and the result
+    is as good as without them; a clean set drops none."""
+    cam = wide_cam()
+    spec = TargetSpec("chessboard", 9, 6, square_mm=20.0)
+    dets = _synthetic(cam, spec, 14, rng, sigma=0.01)
+    clean = calibrate_intrinsics(dets, model="standard")
+    assert not any("did not fit" in w for w in clean.warnings)
+    column = np.arange(4, spec.n_points, spec.cols)            # one column of corners
+    for k in (2, 7, 11):
+        dets[k].image_points = dets[k].image_points.copy()
+        dets[k].image_points[column] += rng.uniform(0.4, 1.7, (len(column), 1)) * np.array([[0.8, 0.6]])
+    res = calibrate_intrinsics(dets, model="standard")
+    warn = next(w for w in res.warnings if "did not fit" in w)
+    assert "v2 (6)" in warn and "v7 (6)" in warn and "v11 (6)" in warn
+    assert not res.rejected and res.rms_px < 0.02
+    # as good as the same views without the pulled corners (both against the truth)
+    for r in (clean, res):
+        assert abs(r.camera.fx - cam.fx) / cam.fx < 1e-4
+    pp_err = lambda r: float(np.hypot(*(r.camera.K[:2, 2] - cam.K[:2, 2])))   # noqa: E731
+    assert pp_err(res) < pp_err(clean) + 0.1
+    assert calibrate_intrinsics(dets, model="standard", reject_outliers=False).rms_px > 5 * res.rms_px
+
+
 def test_degenerate_sets_say_what_to_do(rng):
     cam = wide_cam()
     spec = TargetSpec("chessboard", 9, 6, square_mm=20.0)
