@@ -15,15 +15,12 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.fixture
-def page(qtbot, env):
+def page(qtbot, show_page, env):
     from app.calibrate.steps.hand_eye import HandEyePage
 
     ctx = AppContext()
     p = HandEyePage(ctx, sim_supersample=1)
-    qtbot.addWidget(p)
-    p.resize(1500, 900)
-    p.show()
-    qtbot.waitExposed(p)
+    show_page(p, (1500, 900))
     yield p
     workers.stop_all_tasks()
     p.close()

@@ -15,15 +15,12 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.fixture
-def page(qtbot, env):
+def page(qtbot, show_page, env):
     from app.calibrate.steps.light_plane import LightPlanePage
 
     ctx = AppContext()
     p = LightPlanePage(ctx, sim_poses=4)
-    qtbot.addWidget(p)
-    p.resize(1400, 850)
-    p.show()
-    qtbot.waitExposed(p)
+    show_page(p, (1400, 850))
     yield p
     workers.stop_all_tasks()
     p.close()

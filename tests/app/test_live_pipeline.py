@@ -162,7 +162,7 @@ def test_registration_follows_source_and_calibration(qtbot, env, cell):
     assert "640x480" in pipe.status_text() and pipe.status_text().startswith("not measured")
 
 
-def test_reader_thread_measures_and_live_mode_says_measured(qtbot, env):
+def test_reader_thread_measures_and_live_mode_says_measured(qtbot, show_page, env):
     """End to end: SourceRunner on sim:cell, Live mode registered: frames reach the GUI already
     measured (in the reader thread), the 3-D view shows the measured scan labelled "measured";
     the simulator truth is drawn only when asked, in its own colour."""
@@ -172,10 +172,7 @@ def test_reader_thread_measures_and_live_mode_says_measured(qtbot, env):
     ctx = AppContext()
     runner = SourceRunner(ctx)
     live = LiveMode(ctx)
-    qtbot.addWidget(live)
-    live.resize(1300, 700)
-    live.show()
-    qtbot.waitExposed(live)
+    show_page(live, (1300, 700))
     threads = []
     orig = live.pipeline.process
 
@@ -213,7 +210,7 @@ def test_reader_thread_measures_and_live_mode_says_measured(qtbot, env):
 
 
 # ----------------------------------------------------------------------------------- surface
-def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, env, cell, monkeypatch):
+def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, show_page, env, cell, monkeypatch):
     import core.laser.repair as repair
     from app.inspect.modes.surface import REPAIRED_COLOUR, SurfacePage
     from core.laser.repair import MEASURED, REPAIRED
@@ -229,10 +226,7 @@ def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, env, cell
     monkeypatch.setattr(repair, "repair_profile", spy)
     ctx = AppContext()
     page = SurfacePage(ctx)
-    qtbot.addWidget(page)
-    page.resize(1300, 760)
-    page.show()
-    qtbot.waitExposed(page)
+    show_page(page, (1300, 760))
     try:
         page.source_box.setCurrentIndex(1)
         page.method_box.setCurrentText("model")
@@ -279,15 +273,13 @@ def test_surface_live_path_uses_measured_profiles_without_truth(qtbot, env, cell
         page.scene.close()
 
 
-def test_surface_starts_a_live_pass_on_measured_frames(qtbot, env, cell):
+def test_surface_starts_a_live_pass_on_measured_frames(qtbot, show_page, env, cell):
     from app.inspect.modes.surface import SurfacePage
 
     sc, frames = cell
     ctx = AppContext()
     page = SurfacePage(ctx)
-    qtbot.addWidget(page)
-    page.show()
-    qtbot.waitExposed(page)
+    show_page(page)
     try:
         assert page.source_box.currentIndex() == 0 and not page._live
         for f in frames[:3]:
@@ -301,7 +293,7 @@ def test_surface_starts_a_live_pass_on_measured_frames(qtbot, env, cell):
 
 
 # ----------------------------------------------------------------------------------- profile: save
-def test_profile_mode_saves_the_scan_as_a_scan_session(qtbot, env, cell):
+def test_profile_mode_saves_the_scan_as_a_scan_session(qtbot, show_page, env, cell):
     from app.inspect.modes.profile import ProfileModePage
     from core.io.catalog import Catalog
     from core.io.scan_session import open_scan_session
@@ -309,10 +301,7 @@ def test_profile_mode_saves_the_scan_as_a_scan_session(qtbot, env, cell):
     sc, frames = cell
     ctx = AppContext()
     page = ProfileModePage(ctx)
-    qtbot.addWidget(page)
-    page.resize(1300, 700)
-    page.show()
-    qtbot.waitExposed(page)
+    show_page(page, (1300, 700))
     try:
         page.update_views()
         assert not page.save_button.isEnabled() and "Nothing to save" in page.save_button.toolTip()

@@ -19,13 +19,10 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.fixture
-def window(qtbot, env):
+def window(qtbot, show_page, env):
     ctx = AppContext()
     w = MainWindow(ctx)
-    qtbot.addWidget(w)
-    w.resize(1400, 900)
-    w.show()
-    qtbot.waitExposed(w)
+    show_page(w, (1400, 900))
     yield w
     w.close()
     workers.stop_all_tasks()

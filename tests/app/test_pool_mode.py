@@ -24,16 +24,13 @@ def frames():
 
 
 @pytest.fixture
-def page(qtbot, tmp_path, monkeypatch):
+def page(qtbot, show_page, tmp_path, monkeypatch):
     monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
     monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
     ctx = AppContext()
     mode = {m.key: m for m in inspect_modes()}["pool"]
     w = mode.factory(ctx)
-    qtbot.addWidget(w)
-    w.resize(1500, 780)
-    w.show()
-    qtbot.waitExposed(w)
+    show_page(w, (1500, 780))
     yield ctx, w
     w.shutdown()
     assert workers.stop_all_tasks()

@@ -23,14 +23,11 @@ def ctx(tmp_path, monkeypatch):
 
 
 @pytest.fixture
-def page(qtbot, ctx):
+def page(qtbot, show_page, ctx):
     from app.calibrate.steps.preset_stereo import STEP
 
     w = STEP.factory(ctx)
-    qtbot.addWidget(w)
-    w.resize(1500, 900)
-    w.show()
-    qtbot.waitExposed(w)
+    show_page(w, (1500, 900))
     yield w
     stop_all_tasks()
     assert live_tasks() == 0

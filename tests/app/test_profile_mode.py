@@ -22,15 +22,12 @@ def cell_frames():
 
 
 @pytest.fixture
-def mode(qtbot, env):
+def mode(qtbot, show_page, env):
     from app.inspect.modes.profile import ProfileModePage
 
     ctx = AppContext()
     m = ProfileModePage(ctx)
-    qtbot.addWidget(m)
-    m.resize(1300, 700)
-    m.show()
-    qtbot.waitExposed(m)
+    show_page(m, (1300, 700))
     yield m
     workers.stop_all_tasks()
     m.close()

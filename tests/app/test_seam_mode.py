@@ -14,16 +14,13 @@ from app.registry import inspect_modes
 
 
 @pytest.fixture
-def page(qtbot, tmp_path, monkeypatch):
+def page(qtbot, show_page, tmp_path, monkeypatch):
     monkeypatch.setenv("WELDSCOPE_CONFIG_DIR", str(tmp_path / "config"))
     monkeypatch.setenv("WELDSCOPE_DATA_DIR", str(tmp_path / "data"))
     ctx = AppContext()
     mode = {m.key: m for m in inspect_modes()}["seam"]
     w = mode.factory(ctx)
-    qtbot.addWidget(w)
-    w.resize(1500, 800)
-    w.show()
-    qtbot.waitExposed(w)
+    show_page(w, (1500, 800))
     threads_before = {t.ident for t in threading.enumerate()}
     yield ctx, w
     w.shutdown()

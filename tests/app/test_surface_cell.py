@@ -31,7 +31,7 @@ def cell_frames():
     return sc, frames
 
 
-def test_default_cell_live_pass_is_graded(qtbot, env, cell_frames):
+def test_default_cell_live_pass_is_graded(qtbot, show_page, env, cell_frames):
     from app.inspect.modes.surface import SurfacePage
     from core.surface.heightmap import HeightMap
     from core.surface.segments import segment_figures
@@ -39,10 +39,7 @@ def test_default_cell_live_pass_is_graded(qtbot, env, cell_frames):
     sc, frames = cell_frames
     ctx = AppContext()
     page = SurfacePage(ctx)
-    qtbot.addWidget(page)
-    page.resize(1300, 760)
-    page.show()
-    qtbot.waitExposed(page)
+    show_page(page, (1300, 760))
     try:
         page.source_box.setCurrentIndex(1)
         page.method_box.setCurrentText("model")

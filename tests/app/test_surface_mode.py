@@ -20,16 +20,13 @@ def _short_pass(seed: int = 0):
 
 
 @pytest.fixture
-def page(qtbot, env, monkeypatch):
+def page(qtbot, show_page, env, monkeypatch):
     monkeypatch.setattr(surface_mode, "_simulate_pass", _short_pass)
     monkeypatch.setattr(surface_mode, "SIM_SPEED_MM_S", 60.0)
     ctx = AppContext()
     mode = {m.key: m for m in inspect_modes()}["surface"]
     w = mode.factory(ctx)
-    qtbot.addWidget(w)
-    w.resize(1300, 760)
-    w.show()
-    qtbot.waitExposed(w)
+    show_page(w, (1300, 760))
     yield w
     w.shutdown()
     workers.stop_all_tasks()
